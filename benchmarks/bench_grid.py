@@ -22,7 +22,7 @@ import time
 import cv2
 import numpy as np
 
-from graphslam.types import Pose2, Scan
+from common.types import Pose2, Scan
 from occupancy import GridConfig, OccupancyGrid
 
 

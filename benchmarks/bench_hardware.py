@@ -22,7 +22,13 @@ from pathlib import Path
 import numpy as np
 
 from hardware import rvr
-from hardware.ydlidar import RevolutionAssembler, ScanPacketParser, X4Config, YdlidarX4, encode_scan_packet
+from hardware.ydlidar import (
+    RevolutionAssembler,
+    ScanPacketParser,
+    X4Config,
+    YdlidarX4,
+    encode_scan_packet,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,7 +84,7 @@ def bench_rvr(samples: int) -> None:
 def bench_live(seconds: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         link = str(Path(tmp) / "x4")
-        fake = subprocess.Popen([sys.executable, "-m", "hardware.fake_devices", "x4", "--link", link],
+        fake = subprocess.Popen([sys.executable, "-m", "hardware.fakes", "x4", "--link", link],
                                 cwd=ROOT, stdout=subprocess.PIPE, text=True)
         try:
             fake.stdout.readline()

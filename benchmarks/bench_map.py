@@ -18,8 +18,8 @@ from pathlib import Path
 
 CHILD = r"""
 import json, resource, sys, time
-from graphslam.config import MapConfig
-from graphslam.offline import map_log
+from node.config import MapConfig
+from node.offline import map_log
 t = time.perf_counter()
 summary = map_log(sys.argv[1], sys.argv[2], MapConfig(), progress=False)
 summary["process_wall_s"] = time.perf_counter() - t

@@ -24,8 +24,9 @@ from pathlib import Path
 
 import yaml
 
-from graphslam.config import load_config
-from hardware.runtime import RobotConfig, RobotRuntime
+from common.settings import load_config
+from hardware.robot_config import RobotConfig
+from hardware.runtime import RobotRuntime
 
 ROOT = Path(__file__).resolve().parents[1]
 WARMUP_S = 3.0  # device set-up and the first keyframes are not the steady state
@@ -44,6 +45,7 @@ def _config(tmp: Path, robot_id: int, pose: str, ports: list[int]) -> dict:
         "lidar": {"port": str(tmp / f"x4-{robot_id}"), "motor_spinup_s": 0.0},
         "rvr": {"port": str(tmp / f"rvr-{robot_id}"), "wake_delay_s": 0.1},
         "camera": {"mode": "always", "detect_interval_s": 0.5},
+        "grid": {"max_usable_range": 0.4},  # the thesis' maxUrange, as on the robots
         "protocol": {"swarm_id": "bench", "max_distance": 20.0},
         "zenoh": {"listen": [f"tcp/127.0.0.1:{ports[robot_id]}"],
                   "endpoints": [f"tcp/127.0.0.1:{ports[1 - robot_id]}"], "multicast_scouting": False},
@@ -54,7 +56,7 @@ def _config(tmp: Path, robot_id: int, pose: str, ports: list[int]) -> dict:
 
 def _fake_robot(tmp: Path, robot_id: int, pose: str) -> subprocess.Popen:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hardware.fake_devices", "robot", "--x4-link", str(tmp / f"x4-{robot_id}"),
+        [sys.executable, "-m", "hardware.fakes", "robot", "--x4-link", str(tmp / f"x4-{robot_id}"),
          "--rvr-link", str(tmp / f"rvr-{robot_id}"), f"--pose={pose}"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )
@@ -78,7 +80,7 @@ def main() -> None:
                 peer_cfg = tmp / "peer.yaml"
                 peer_cfg.write_text(yaml.safe_dump(_config(tmp, 1, poses[1], ports)))
                 procs.append(subprocess.Popen(
-                    [sys.executable, "-c", "from graphslam.cli import app; app()", "robot", "--config", str(peer_cfg)],
+                    [sys.executable, "-c", "from cli.app import app; app()", "robot", "--config", str(peer_cfg)],
                     cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                 ))
             own = tmp / "robot.yaml"

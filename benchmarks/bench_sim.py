@@ -20,7 +20,8 @@ from collections import defaultdict
 from pathlib import Path
 
 from sim.batch import Job, parse_seeds, run_batch
-from sim.runner import load_run, run
+from sim.runner import run
+from sim.scenario import load_scenario
 
 SCENARIOS = tuple(f"thesis-{i}" for i in range(1, 7))
 BUDGET_S = 15 * 60
@@ -32,7 +33,7 @@ PARTS = {
     "SLAM: ICP registration": ("graphslam/registration.py", "align"),
     "SLAM: loop closures": ("graphslam/slam.py", "_close_loops"),
     "SLAM: iSAM2 updates": ("graphslam/backend.py", "update"),
-    "local map refresh": ("graphslam/swarm_node.py", "refresh_local_map"),
+    "local map refresh": ("node/swarm_node.py", "refresh_local_map"),
     "bus delivery (decode, gate)": ("exchange/transport.py", "deliver_due"),
     "pose messages received": ("exchange/agent.py", "_on_pose_bytes"),
     "map messages received": ("exchange/agent.py", "_on_map_bytes"),
@@ -43,10 +44,10 @@ PARTS = {
 
 
 def profile(name: str, steps: int) -> None:
-    spec = load_run(name, {"steps": steps})
+    scenario = load_scenario(name, {"steps": steps})
     profiler = cProfile.Profile()
     profiler.enable()
-    run(spec, 1)
+    run(scenario, 1)
     profiler.disable()
     stats = pstats.Stats(profiler).stats
     total = sum(tt for (_, _, tt, _, _) in stats.values())

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from graphslam.config import MapConfig
-from graphslam.offline import map_log
+from common.types import Odometry, Scan
 from graphslam.readers import open_log
 from graphslam.trajectory import read_tum
-from graphslam.types import Odometry, Scan
+from node.config import MapConfig
+from node.offline import map_log
 from occupancy.grid import rasterise
 from occupancy.metrics import stray_returns
 from occupancy.render import render_png

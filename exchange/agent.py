@@ -1,7 +1,7 @@
 """One robot's side of the swarm protocol: the four maps and the receive rules.
 
 State (thesis section 2.3): local map ``L`` (own scans), last accepted message
-``A``, global received map ``R``, global map ``G``. The rules are DESIGN.md's
+``A``, global received map ``R``, global map ``G``. The rules are docs/architecture.md's
 "The swarm protocol"; the agent only reacts to what it is told (its own pose,
 its local map, "I see a robot now") and to what arrives on its transport.
 
@@ -22,7 +22,13 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from exchange.codec import DEFAULT_MAX_PIXELS, DecodeError, SequenceTracker, decode, encode
+from exchange.codec import (
+    DEFAULT_MAX_PIXELS,
+    DecodeError,
+    SequenceTracker,
+    decode,
+    encode,
+)
 from exchange.merge import merge, rmsd
 from exchange.messages import MapMessage, PoseMessage
 from exchange.transport import Transport

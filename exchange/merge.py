@@ -1,6 +1,6 @@
 """The thesis' map merge (equal-weight blend + radius-1 median) and the RMSD gate distance.
 
-``keep_occupied`` is the option DESIGN.md lists beyond the thesis: the blend of a
+``keep_occupied`` is the option docs/architecture.md lists beyond the thesis: the blend of a
 wall (0) with a cell the other map never observed (205) is 102, above map_server's
 occupied threshold, so the thesis' merge erases every wall only one robot has
 seen. With the option such cells keep the wall's value; disagreements between

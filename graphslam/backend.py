@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from graphslam.types import Pose2
+from common.types import Pose2
 
 
 class BackendConfig(BaseModel):

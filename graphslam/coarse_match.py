@@ -21,7 +21,7 @@ import math
 import cv2
 import numpy as np
 
-from graphslam.types import Pose2
+from common.types import Pose2
 
 _BINS = 180  # 1° direction bins
 

@@ -14,9 +14,9 @@ import math
 
 import numpy as np
 
+from common.types import Odometry, Pose2, Scan
 from graphslam.odometry import OdometryBuffer
 from graphslam.slam import FrontendConfig, Keyframe
-from graphslam.types import Odometry, Pose2, Scan
 
 _NO_POINTS = np.zeros((0, 2))
 

@@ -21,9 +21,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from common.types import Pose2
 from graphslam.coarse_match import coarse_starts, segment_directions
-from graphslam.registration import Alignment, PointMap, RegistrationConfig, Registrar
-from graphslam.types import Pose2
+from graphslam.registration import Alignment, PointMap, Registrar, RegistrationConfig
 
 
 class LoopClosureConfig(BaseModel):

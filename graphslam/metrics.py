@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.types import Pose2
 from graphslam.trajectory import Trajectory
-from graphslam.types import Pose2
 
 DEFAULT_MAX_DT = 0.02
 """Largest stamp difference (s) for two poses to be matched, as in the TUM benchmark tools."""

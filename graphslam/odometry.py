@@ -5,7 +5,7 @@ from __future__ import annotations
 import bisect
 import math
 
-from graphslam.types import Odometry, Pose2, wrap_angle
+from common.types import Odometry, Pose2, wrap_angle
 
 
 class OdometryBuffer:

@@ -16,7 +16,7 @@ from kiss_icp.pybind import kiss_icp_pybind
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.spatial import cKDTree
 
-from graphslam.types import Pose2
+from common.types import Pose2
 
 
 class RegistrationConfig(BaseModel):

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from common.types import Odometry, Pose2, Scan
 from graphslam.backend import BackendConfig, PoseGraph
 from graphslam.loop_closure import LoopCloser, LoopClosureConfig
 from graphslam.odometry import OdometryBuffer
-from graphslam.registration import PointMap, RegistrationConfig, Registrar
-from graphslam.types import Odometry, Pose2, Scan
+from graphslam.registration import PointMap, Registrar, RegistrationConfig
 
 
 class FrontendConfig(BaseModel):

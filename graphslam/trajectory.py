@@ -9,7 +9,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from graphslam.types import Pose2
+from common.files import write_text
+from common.types import Pose2
 
 TUM_HEADER = "# stamp x y z qx qy qz qw"
 
@@ -31,6 +32,10 @@ class Trajectory(NamedTuple):
         x, y, theta = self.poses[i]
         return Pose2(float(x), float(y), float(theta))
 
+    def pairs(self) -> list[tuple[float, Pose2]]:
+        """``(stamp, Pose2)`` per pose, as ``write_tum`` takes them."""
+        return [(float(s), self.pose(i)) for i, s in enumerate(self.stamps)]
+
 
 def yaw_from_quaternion(qx, qy, qz, qw):
     """Rotation about z of a quaternion (the ZYX Euler yaw); scalars or arrays, any norm."""
@@ -38,14 +43,14 @@ def yaw_from_quaternion(qx, qy, qz, qw):
 
 
 def write_tum(path: str | Path, stamps_and_poses: Iterable[tuple[float, Pose2]]) -> int:
-    """Write ``(stamp, Pose2)`` pairs as TUM lines (z = 0, rotation about z); returns the count."""
+    """Write ``(stamp, Pose2)`` pairs as TUM lines (z = 0, rotation about z), atomically; returns the count."""
     lines = [TUM_HEADER]
     for stamp, pose in stamps_and_poses:
         half = 0.5 * pose.theta
         lines.append(
             f"{stamp:.9f} {pose.x:.6f} {pose.y:.6f} 0 0 0 {math.sin(half):.9f} {math.cos(half):.9f}"
         )
-    Path(path).write_text("\n".join(lines) + "\n")
+    write_text(path, "\n".join(lines) + "\n")
     return len(lines) - 1
 
 

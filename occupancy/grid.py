@@ -24,8 +24,15 @@ from collections.abc import Iterable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from graphslam.types import Pose2, Scan
-from occupancy.map_image import FREE, FREE_THRESH, OCCUPIED, OCCUPIED_THRESH, UNKNOWN, MapImage
+from common.types import Pose2, Scan
+from occupancy.map_image import (
+    FREE,
+    FREE_THRESH,
+    OCCUPIED,
+    OCCUPIED_THRESH,
+    UNKNOWN,
+    MapImage,
+)
 
 #: Minimum number of cells added on a side when the grid grows (amortises reallocation).
 _GROWTH_MIN_CELLS = 128
@@ -47,10 +54,10 @@ class GridConfig(BaseModel):
 
     resolution: float = Field(0.05, gt=0.0, description="cell size in metres")
     max_usable_range: float | None = Field(
-        None,
+        30.0,
         gt=0.0,
         description="readings at or beyond this range are cut to it and only clear free space "
-        "(Gmapping's maxUrange); None = each scan's range_max",
+        "(Gmapping's maxUrange; the thesis' swarm uses 0.4) [m]; None = each scan's range_max",
     )
     p_hit: float = Field(0.7, gt=0.5, lt=1.0, description="occupancy probability of an observed endpoint")
     p_miss: float = Field(0.4, gt=0.0, lt=0.5, description="occupancy probability of a cell a ray passes through")

@@ -16,6 +16,8 @@ import cv2
 import numpy as np
 import yaml
 
+from common.files import write_bytes, write_text
+
 FREE = 254
 OCCUPIED = 0
 UNKNOWN = 205
@@ -95,14 +97,15 @@ class MapImage:
 
     # --- map_server files -------------------------------------------------
     def save(self, yaml_path: str | Path) -> Path:
-        """Write ``<name>.pgm`` and ``<name>.yaml`` (the YAML names the PGM relatively)."""
+        """Write ``<name>.pgm`` and ``<name>.yaml`` (the YAML names the PGM relatively), each atomically."""
         yaml_path = Path(yaml_path)
         if yaml_path.suffix not in (".yaml", ".yml"):
             yaml_path = yaml_path.with_suffix(".yaml")
-        yaml_path.parent.mkdir(parents=True, exist_ok=True)
         pgm_path = yaml_path.with_suffix(".pgm")
-        if not cv2.imwrite(str(pgm_path), self.pixels):
-            raise OSError(f"could not write {pgm_path}")
+        ok, pgm = cv2.imencode(".pgm", self.pixels)
+        if not ok:
+            raise OSError(f"could not encode {pgm_path}")
+        write_bytes(pgm_path, pgm.tobytes())
         meta = {
             "image": pgm_path.name,
             "mode": "trinary",
@@ -112,7 +115,7 @@ class MapImage:
             "occupied_thresh": OCCUPIED_THRESH,
             "free_thresh": FREE_THRESH,
         }
-        yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))
+        write_text(yaml_path, yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))  # last: names the PGM
         return yaml_path
 
     @classmethod

@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from common.files import write_bytes
 from occupancy.map_image import MapImage
 
 #: Matplotlib's "tab10" palette as BGR, the first colours handed to trajectories.
@@ -94,9 +95,7 @@ def render_png(
     ok, encoded = cv2.imencode(".png", image)
     if not ok:
         raise OSError(f"could not encode {path} as PNG")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(encoded.tobytes())
-    return path
+    return write_bytes(path, encoded.tobytes())
 
 
 def _trajectory_pixels(

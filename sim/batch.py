@@ -15,7 +15,8 @@ from pathlib import Path
 
 from sim.measures import measure
 from sim.outputs import run_directory, write_run
-from sim.runner import SimError, load_run, run
+from sim.runner import run
+from sim.scenario import load_scenario
 
 _SEED_RANGE = re.compile(r"^(\d+)(?:-(\d+))?$")
 
@@ -26,10 +27,10 @@ def parse_seeds(text: str) -> list[int]:
     for part in text.split(","):
         match = _SEED_RANGE.match(part.strip())
         if not match:
-            raise SimError(f"seeds: {text!r} is not like 1-10, 3 or 1,4,7-9")
+            raise ValueError(f"seeds: {text!r} is not like 1-10, 3 or 1,4,7-9")
         lo, hi = int(match[1]), int(match[2] or match[1])
         if hi < lo:
-            raise SimError(f"seeds: empty range {part.strip()!r}")
+            raise ValueError(f"seeds: empty range {part.strip()!r}")
         seeds.update(range(lo, hi + 1))
     return sorted(seeds)
 
@@ -43,14 +44,14 @@ class Job:
 
 def execute(job: Job, out: Path, record: Path | None = None, on_step: Callable[[int], None] | None = None) -> dict:
     """Run one job, write its files, return its measures."""
-    spec = load_run(job.run_file, job.overrides)
+    scenario = load_scenario(job.run_file, job.overrides)
     recorder = None
     if record is not None:
         from sim.record import Recording
 
-        recorder = Recording(spec.scenario, run_directory(record, spec.name, job.seed))
+        recorder = Recording(scenario, run_directory(record, scenario.name, job.seed))
     try:
-        result = run(spec, job.seed, recorder, on_step)
+        result = run(scenario, job.seed, recorder, on_step)
     finally:
         if recorder is not None:
             recorder.close()
@@ -60,12 +61,12 @@ def execute(job: Job, out: Path, record: Path | None = None, on_step: Callable[[
 
 
 def plan(jobs: Sequence[Job]) -> list[int]:
-    """Each job's step count; loads and validates every distinct run file once (raises ``SimError``)."""
+    """Each job's step count; loads and validates every distinct run file once (raises ``ScenarioError``)."""
     steps: dict[tuple[str, str], int] = {}
     keys = [(job.run_file, repr(sorted(job.overrides.items()))) for job in jobs]
     for key, job in zip(keys, jobs):
         if key not in steps:
-            steps[key] = load_run(job.run_file, job.overrides).scenario.steps
+            steps[key] = load_scenario(job.run_file, job.overrides).steps
     return [steps[key] for key in keys]
 
 

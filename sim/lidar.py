@@ -16,8 +16,8 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from graphslam.types import Scan
-from sim.arena import Fan, Occluders, cast_fans
+from common.raycast import Fan, Occluders, cast_fans
+from common.types import Scan
 
 
 class LidarConfig(BaseModel):

@@ -22,12 +22,12 @@ import math
 
 import numpy as np
 
+from common.geometry import point_segment_distances, points_in_polygon, polygon_edges
 from graphslam.metrics import MetricsError, absolute_trajectory_error
 from graphslam.trajectory import Trajectory
 from occupancy.canvas import resample_onto
 from occupancy.map_image import FREE, MapImage
 from occupancy.metrics import free_cells, orange_correspondence, score_map
-from sim.arena import point_segment_distances, points_in_polygon, polygon_edges
 from sim.runner import RobotRun, RunResult
 
 #: A robot "received data about" a room when at least this share of the room's true free cells

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from sim.arena import Fan, Occluders, cast_fans
+from common.raycast import Fan, Occluders, cast_fans
 from sim.robot import RobotConfig
 
 

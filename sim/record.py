@@ -21,7 +21,7 @@ from typing import IO
 import numpy as np
 import yaml
 
-from graphslam.types import Odometry, Scan
+from common.types import Odometry, Scan
 from sim.scenario import Scenario
 
 HOSTNAME = "sim"

@@ -11,21 +11,22 @@ global map. Node settings and initial poses come from a scenario when given.
 from __future__ import annotations
 
 import heapq
-import json
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
-import yaml
 
+from common.files import write_json
+from common.settings import ConfigError, read_yaml_mapping
+from common.types import Odometry, Pose2, Scan
 from exchange import InProcessBus
 from graphslam.readers import LogError, open_log
-from graphslam.swarm_node import NodeConfig, SwarmNode
-from graphslam.trajectory import write_tum
-from graphslam.types import Odometry, Pose2, Scan
+from node.config import NodeConfig
+from node.drive import Tick, drive
+from node.outputs import write_robot
+from node.swarm_node import SwarmNode
 from sim.arena import Arena
-from sim.outputs import write_robot
-from sim.runner import SwarmSettings, load_run
+from sim.scenario import load_scenario
 
 
 class ReplayError(ValueError):
@@ -66,11 +67,9 @@ def _initial_poses(names: list[str], path: Path | None, scenario_poses: dict[str
     poses = dict(scenario_poses)
     if path is not None:
         try:
-            data = yaml.safe_load(Path(path).read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise ReplayError(f"{path}: {exc}") from None
-        if not isinstance(data, dict):
-            raise ReplayError(f"{path}: expected a mapping robot -> [x, y, theta]")
+            data = read_yaml_mapping(path, "a mapping robot -> [x, y, theta]")
+        except ConfigError as exc:
+            raise ReplayError(str(exc)) from None
         for name, value in data.items():
             if not (isinstance(value, (list, tuple)) and len(value) == 3):
                 raise ReplayError(f"{path}: {name}: expected [x, y, theta]")
@@ -102,47 +101,42 @@ def replay(
     """Replay ``logs`` as a swarm, write per-robot maps, trajectories and statistics; return the summary."""
     sources = open_sources([Path(p) for p in logs])
     names = list(sources)
-    swarm = SwarmSettings()
-    node_config, arena, scenario_poses = NodeConfig(publish_interval=swarm.publish_interval), None, {}
+    node_config, arena, scenario_poses = NodeConfig(), None, {}
     if scenario is not None:
-        spec = load_run(scenario)
-        node_config, swarm = spec.node, spec.swarm
-        arena = spec.scenario.build_arena()
-        scenario_poses = {r.name: Pose2(*r.pose) for r in spec.scenario.robots}
+        world = load_scenario(scenario)
+        node_config = world.node_config()
+        arena = world.build_arena()
+        scenario_poses = {r.name: Pose2(*r.pose) for r in world.robots}
     poses = _initial_poses(names, initial_poses, scenario_poses)
     bus = InProcessBus()
     nodes = [SwarmNode(i, node_config, bus.endpoint(i), poses[name]) for i, name in enumerate(names)]
     scans = [0] * len(nodes)
     last_stamp = 0.0
-    try:
+
+    def ticks() -> Iterator[Tick]:
+        nonlocal last_stamp
         for stamp, rid, item in _merged(sources):
-            node = nodes[rid]
-            if isinstance(item, Odometry):
-                node.add_odometry(item)
-                continue
-            scans[rid] += 1
-            last_stamp = stamp
-            if (scans[rid] - 1) % swarm.slam_every:
-                continue
-            if node.add_scan(item) is None:
-                continue
-            bus.deliver_due(stamp)
-            if _sees_another(rid, nodes, camera_range, arena):
-                node.perceive(stamp)
+            if isinstance(item, Scan):
+                scans[rid] += 1
+                last_stamp = stamp
+                yield Tick(stamp, [(rid, item)], lambda rid=rid: [rid] if _sees_another(rid, nodes, camera_range, arena) else [])
+            else:
+                yield Tick(stamp, [(rid, item)], list)
+
+    try:
+        drive(nodes, bus, ticks())
     except LogError as exc:
         raise ReplayError(str(exc)) from None
     out = Path(out)
     summary: dict = {"logs": [str(p) for p in logs], "robots": {}}
     for rid, (name, node) in enumerate(zip(names, nodes)):
         node.refresh_local_map(last_stamp)  # the maps at the end of the recording
-        rdir = out / name
-        protocol = node.agent.stats.to_dict()
-        write_robot(rdir, node.local_map, node.global_map, protocol, node.slam.summary())
-        write_tum(rdir / "trajectory.tum", node.slam.trajectory())
-        protocol.pop("decisions")  # kept in protocol.json only
-        summary["robots"][name] = {"scans": scans[rid], "protocol": protocol, "slam": node.slam.summary()}
+        robot = {"scans": scans[rid], "slam": node.summary(), "protocol": node.protocol_stats()}
+        write_robot(out / name, node.local_map, node.global_map, node.trajectory(), robot)
+        decisions = {k: v for k, v in robot["protocol"].items() if k != "decisions"}  # in the robot's own file only
+        summary["robots"][name] = {**robot, "protocol": decisions}
         node.close()
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_json(out / "summary.json", summary)
     return summary
 
 

@@ -120,7 +120,7 @@ class Fleet:
         return blocked
 
     def bodies(self) -> dict[str, np.ndarray]:
-        """Active robots' bodies as :meth:`sim.arena.Occluders.with_bodies` keyword arguments."""
+        """Active robots' bodies as :meth:`common.raycast.Occluders.with_bodies` keyword arguments."""
         ids = np.flatnonzero(self.active)
         poses = self.true_poses[ids]
         if self.config.footprint == "circle":

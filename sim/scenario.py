@@ -1,10 +1,11 @@
-"""Scenarios: an arena, robots and their initial poses, duration, and every setting.
+"""Scenarios: an arena, robots and their initial poses, duration, every setting, and injected faults.
 
-A scenario is a YAML file validated by :class:`Scenario`. The sections ``slam``,
-``grid`` and ``protocol`` are kept as plain mappings here and validated by the
-runner against the SLAM, occupancy-grid and protocol packages' own models, so
-the simulator does not depend on them. The six thesis scenarios ship with the
-package (``sim/scenarios/thesis-N.yaml``) and load by name.
+A scenario is one YAML file, the *run file* of `graphslam sim`: the world
+(arena, robots, sensors, behaviour), the robots' pipeline (the node's
+``slam``, ``grid``, ``protocol`` and ``swarm`` sections, as every robot's
+configuration has them) and ``faults``. The six thesis scenarios ship with the
+package (``sim/scenarios/thesis-N.yaml``) and load by name; :func:`load_scenario`
+is the one loader, :class:`ScenarioError` its one error.
 """
 
 from __future__ import annotations
@@ -16,10 +17,13 @@ from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from sim.arena import Arena, ArenaError, rectangle, regular_polygon
-from sim.behaviour import BehaviourConfig
+from common.geometry import GeometryError, rectangle, regular_polygon
+from common.settings import ConfigError, deep_merge, read_yaml_mapping, validate
+from node.behaviour import BehaviourConfig
+from node.config import NodeConfig
+from sim.arena import Arena
 from sim.camera import CameraConfig
 from sim.lidar import LidarConfig
 from sim.proximity import ProximityConfig
@@ -28,7 +32,7 @@ from sim.robot import RobotConfig
 Point = tuple[float, float]
 
 
-class ScenarioError(ValueError):
+class ScenarioError(ConfigError):
     """A scenario that cannot be loaded or does not describe a runnable world."""
 
 
@@ -83,7 +87,16 @@ class RobotSpec(_Strict):
     pose: tuple[float, float, float] = Field(description="initial x, y (m) and heading (rad) in the world frame")
 
 
-class Scenario(_Strict):
+class Faults(_Strict):
+    slam_down: list[str | int] = Field(default_factory=list, description="robots whose SLAM never starts (thesis exp. 3)")
+    remove: dict[str | int, int] = Field(default_factory=dict, description="robot -> step at which it leaves the run")
+    drop_probability: float = Field(0.0, ge=0.0, le=1.0, description="each receiver loses a message with this probability")
+    latency: float = Field(0.0, ge=0.0, description="bus delivery delay [s]")
+
+
+class Scenario(NodeConfig):
+    """A world, the node settings every robot in it runs with, and the faults injected."""
+
     name: str = Field(min_length=1)
     description: str = ""
     arena: ArenaSpec
@@ -95,11 +108,7 @@ class Scenario(_Strict):
     proximity: ProximityConfig = Field(default_factory=ProximityConfig)
     camera: CameraConfig = Field(default_factory=CameraConfig)
     behaviour: BehaviourConfig = Field(default_factory=BehaviourConfig)
-    slam: dict[str, Any] = Field(default_factory=dict, description="graphslam settings, validated by the runner")
-    grid: dict[str, Any] = Field(default_factory=dict, description="occupancy grid settings, validated by the runner")
-    protocol: dict[str, Any] = Field(default_factory=dict, description="exchange settings, validated by the runner")
-    swarm: dict[str, Any] = Field(default_factory=dict, description="runner settings (sim.runner.SwarmSettings)")
-    faults: dict[str, Any] = Field(default_factory=dict, description="injected faults (sim.runner.Faults)")
+    faults: Faults = Field(default_factory=Faults)
 
     @field_validator("robots")
     @classmethod
@@ -108,6 +117,40 @@ class Scenario(_Strict):
         if len(set(names)) != len(names):
             raise ValueError(f"robot names must be unique, got {names}")
         return [RobotSpec(name=n, pose=r.pose) for n, r in zip(names, robots)]
+
+    @model_validator(mode="after")
+    def _faults_name_robots_and_steps(self) -> Scenario:
+        self.slam_down_ids
+        for step in self.removals.values():
+            if not 1 <= step <= self.steps:
+                raise ValueError(f"faults.remove step {step} outside 1..{self.steps}")
+        return self
+
+    def robot_id(self, ref: str | int) -> int:
+        """The index of robot ``ref`` (its name, or its index as a number or a string)."""
+        names = [r.name for r in self.robots]
+        if isinstance(ref, int) or ref.isdigit():
+            if 0 <= int(ref) < len(names):
+                return int(ref)
+        elif ref in names:
+            return names.index(ref)
+        raise ValueError(f"faults name robot {ref!r}, not one of {names}")
+
+    @property
+    def slam_down_ids(self) -> frozenset[int]:
+        return frozenset(self.robot_id(r) for r in self.faults.slam_down)
+
+    @property
+    def removals(self) -> dict[int, int]:
+        """Robot id -> the step at which it leaves the run."""
+        return {self.robot_id(r): step for r, step in self.faults.remove.items()}
+
+    def node_config(self, robot_id: int | None = None) -> NodeConfig:
+        """The robots' pipeline settings; for ``robot_id``, with its SLAM off when a fault says so."""
+        node = NodeConfig.model_validate(self.model_dump(include=set(NodeConfig.model_fields)))
+        if robot_id is not None and robot_id in self.slam_down_ids:
+            node.swarm.pose_source = "off"
+        return node
 
     @property
     def duration(self) -> float:
@@ -122,7 +165,7 @@ class Scenario(_Strict):
         """The arena, after checking that every robot starts in free space, clear of walls and of the others."""
         try:
             arena = self.arena.build()
-        except ArenaError as exc:
+        except GeometryError as exc:  # an ArenaError, or a degenerate shape
             raise ScenarioError(f"scenario {self.name!r}: {exc}") from exc
         poses = self.initial_poses
         radius = self.robot.collision_radius
@@ -141,22 +184,13 @@ class Scenario(_Strict):
 
     # --- YAML ---------------------------------------------------------------------
     @classmethod
-    def from_yaml(cls, path: str | Path) -> Scenario:
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise ScenarioError(f"{path}: {exc}") from exc
-        return cls.from_dict(data, source=str(path))
-
-    @classmethod
     def from_dict(cls, data: Any, source: str = "<scenario>") -> Scenario:
         if not isinstance(data, dict):
             raise ScenarioError(f"{source}: a scenario must be a YAML mapping")
         try:
-            return cls.model_validate(data)
-        except ValidationError as exc:
-            raise ScenarioError(f"{source}: {exc}") from exc
+            return validate(cls, data, source)
+        except ConfigError as exc:
+            raise ScenarioError(str(exc)) from None
 
     def to_yaml(self, path: str | Path | None = None) -> str:
         """The scenario as YAML text (written to ``path`` when given)."""
@@ -172,13 +206,20 @@ def builtin_scenarios() -> list[str]:
     return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A built-in scenario by name (``thesis-1`` ... ``thesis-6``) or a YAML file by path."""
+def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """A built-in scenario by name (``thesis-1`` ... ``thesis-6``) or a run file by path, ``overrides``
+    deep-merged over it, validated and with its arena built (so every error surfaces here)."""
     text = str(name_or_path)
     if text in builtin_scenarios():
-        with resources.as_file(resources.files("sim") / "scenarios" / f"{text}.yaml") as path:
-            return Scenario.from_yaml(path)
-    path = Path(name_or_path)
-    if not path.is_file():
-        raise ScenarioError(f"no built-in scenario or file named {text!r} (built-ins: {', '.join(builtin_scenarios())})")
-    return Scenario.from_yaml(path)
+        source = resources.files("sim") / "scenarios" / f"{text}.yaml"
+    else:
+        source = Path(name_or_path)
+        if not source.is_file():
+            raise ScenarioError(f"no built-in scenario or file named {text!r} (built-ins: {', '.join(builtin_scenarios())})")
+    try:
+        data = read_yaml_mapping(source, "a scenario mapping")
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
+    scenario = Scenario.from_dict(deep_merge(data, overrides or {}), source=text)
+    scenario.build_arena()
+    return scenario

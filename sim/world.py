@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from graphslam.types import Odometry, Pose2, Scan
-from sim.arena import Occluders
-from sim.behaviour import RandomWalk
+from common.raycast import Occluders
+from common.types import Odometry, Pose2, Scan
+from node.behaviour import RandomWalk
 from sim.camera import sightings
 from sim.lidar import Lidar
 from sim.proximity import ProximitySensors

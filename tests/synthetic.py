@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from graphslam.types import Odometry, Pose2, Scan
+from common.types import Odometry, Pose2, Scan
 
 #: 10 m × 6 m room with three boxes: walls as segments (x0, y0, x1, y1).
 ROOM = [(-5.0, -3.0, 5.0, -3.0), (5.0, -3.0, 5.0, 3.0), (5.0, 3.0, -5.0, 3.0), (-5.0, 3.0, -5.0, -3.0)]

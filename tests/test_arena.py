@@ -3,17 +3,16 @@ import math
 import numpy as np
 import pytest
 
-from occupancy import FREE, OCCUPIED, UNKNOWN
-from sim.arena import (
-    Arena,
-    ArenaError,
-    Fan,
-    cast_fans,
+from common.geometry import (
+    GeometryError,
     points_in_polygon,
     rectangle,
     regular_polygon,
     union_boundary,
 )
+from common.raycast import Fan, cast_fans
+from occupancy import FREE, OCCUPIED, UNKNOWN
+from sim.arena import Arena, ArenaError
 from sim.scenario import load_scenario
 
 SQUARE = rectangle((0.0, 0.0), (4.0, 4.0))  # walls at x, y = ±2
@@ -142,6 +141,6 @@ def test_polygon_helpers():
         Arena([np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])])
     with pytest.raises(ArenaError):
         Arena([])
-    with pytest.raises(ArenaError):
+    with pytest.raises(GeometryError):
         Fan(0.0, 0.0, 5)
     assert len(union_boundary([SQUARE])) == 4

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from common.types import Pose2
 from graphslam.backend import BackendConfig, PoseGraph
-from graphslam.types import Pose2
 
 
 def square(n_side: int = 10, side: float = 4.0) -> list[Pose2]:

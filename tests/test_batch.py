@@ -1,7 +1,7 @@
 import pytest
 
 from sim.batch import Job, parse_seeds, run_batch
-from sim.runner import SimError
+from sim.scenario import ScenarioError
 from tests.tiny_swarm import tiny_run_file
 
 
@@ -10,7 +10,7 @@ def test_parse_seeds():
     assert parse_seeds("7") == [7]
     assert parse_seeds("1,4,7-8,4") == [1, 4, 7, 8]
     for bad in ("", "a", "3-1", "1-"):
-        with pytest.raises(SimError):
+        with pytest.raises(ValueError, match="seeds"):
             parse_seeds(bad)
 
 
@@ -24,6 +24,6 @@ def test_parallel_batch_gives_the_numbers_of_the_serial_one(tmp_path):
 
 
 def test_a_bad_job_fails_before_any_run(tmp_path):
-    with pytest.raises(SimError):
+    with pytest.raises(ScenarioError, match="nobody"):
         run_batch([Job(str(tiny_run_file(tmp_path)), 1, {"faults": {"slam_down": ["nobody"]}})], tmp_path / "out")
     assert not (tmp_path / "out").exists()

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.behaviour import BehaviourConfig, RandomWalk
+from node.behaviour import BehaviourConfig, RandomWalk
 
 ANGLES = 2 * math.pi * np.arange(8) / 8  # sensor 0 forward, 2 left, 6 right
 DT = 0.1

@@ -2,7 +2,8 @@ import math
 
 import numpy as np
 
-from sim.arena import Arena, rectangle
+from common.geometry import rectangle
+from sim.arena import Arena
 from sim.camera import CameraConfig, sightings
 
 # a 4 x 4 m room with a 0.4 m wide block in the middle

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from common.types import Odometry, Pose2, Scan
 from graphslam.readers import CarmenReader, LogError, open_log
 from graphslam.readers.carmen import flaser_angle_increment
-from graphslam.types import Odometry, Pose2, Scan
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 
@@ -218,6 +218,31 @@ _LINES = st.sampled_from(
 )
 
 
+_REFUSALS = ("unknown record", "garbage line", "unused laser record", "truncated line", "non-monotonic timestamp")
+
+
+def _record_lines(path: Path) -> int:
+    """Lines with a first field that is not a ``#`` comment, split as a text-mode read splits them."""
+    with path.open("r", errors="replace") as f:
+        return sum(1 for line in f if line.split() and not line.split()[0].startswith("#"))
+
+
+def test_refusal_accounting_on_a_known_log(tmp_path):
+    """The bookkeeping the fuzz test checks, on a log whose counts are known by hand."""
+    lines = [odom(1.0, 0, 0, 0), flaser(1.0, [1.0] * 180), "PARAM x 1", flaser(0.5, [1.0] * 180), "ODOM 1"]
+    path = write_log(tmp_path, ["# comment", *lines, ""])
+    reader = open_log(path)
+    items = list(reader)
+    assert reader.stats == {
+        "odometry": 1,
+        "scans": 1,
+        "unknown record": 1,
+        "non-monotonic timestamp": 1,
+        "truncated line": 1,
+    }
+    assert _record_lines(path) == 5 == len(items) + 3
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     lines=st.lists(
@@ -225,14 +250,36 @@ _LINES = st.sampled_from(
     )
 )
 def test_mangled_lines_never_crash(tmp_path, lines):
-    """Cut lines, inserted junk and shuffled stamps: iteration never raises and stays in order."""
+    """Cut lines, inserted junk and shuffled stamps: iteration never raises, stays in order, and every
+    record line is either delivered or counted under exactly one refusal reason."""
     mangled = [line.replace(" 1.0 ", f" {shift} ", 1)[:cut] + junk for line, cut, junk, shift in lines]
     path = tmp_path / "fuzz.clf"
     path.write_text("\n".join([flaser(0.0, [1.0] * 180), *mangled]) + "\n", errors="replace")
     reader = CarmenReader(path)
-    stamps = [item.stamp for item in reader]
+    items = list(reader)
+    stamps = [item.stamp for item in items]
     assert stamps == sorted(stamps)
-    assert all(isinstance(v, int) and v > 0 for v in reader.stats.values())
+    odometry, scans = split(items)
+    stats = reader.stats
+    assert set(stats) <= {"odometry", "scans", "bad range values", *_REFUSALS}
+    assert all(v > 0 for v in stats.values())  # a reason is listed only when it happened
+    # the counters count what was delivered
+    assert stats.get("scans", 0) == len(scans)
+    assert stats.get("odometry", 0) == len(odometry)
+    assert stats.get("bad range values", 0) == sum(bool(np.isnan(s.ranges).any()) for s in scans)
+    # odometry comes from one source only: ODOM lines, or one per scan from the laser's pose fields
+    if reader.odometry_source is None:
+        assert odometry == []
+    elif reader.odometry_source == reader.laser_record:
+        assert len(odometry) == len(scans)
+        assert [o.stamp for o in odometry] == [s.stamp for s in scans]
+    # every record line is accounted for exactly once: delivered (a scan, or an ODOM pose) or refused
+    delivered = len(scans) + (len(odometry) if reader.odometry_source == "ODOM" else 0)
+    refused = sum(stats.get(reason, 0) for reason in _REFUSALS)
+    assert delivered + refused == _record_lines(path)
+    # the first line is a well-formed FLASER at stamp 0: read unless another laser kind outnumbers it
+    if reader.laser_record == "FLASER":
+        assert scans and scans[0].stamp == 0.0
 
 
 def _shared(name: str) -> Path:

@@ -7,7 +7,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from graphslam.cli import app
+from cli.app import app
 from graphslam.trajectory import read_tum
 from occupancy import FREE, OCCUPIED, MapImage
 from tests.synthetic import drifting_odometry, loop_path, write_carmen
@@ -123,7 +123,7 @@ def test_sim_end_to_end_on_a_tiny_scenario_with_two_workers_and_a_recording(tmp_
     assert result.exit_code == 0, result.output
     assert "Table 4.1" in result.output
     seed = out / "tiny" / "seed-2"
-    for name in ("rvr0/local.yaml", "rvr0/global.pgm", "rvr1/trajectory.tum", "rvr1/truth.tum", "rvr0/protocol.json",
+    for name in ("rvr0/map.yaml", "rvr0/map.png", "rvr0/global_map.pgm", "rvr1/trajectory.tum", "rvr1/truth.tum", "rvr0/summary.json",
                  "merged_local.yaml", "figures/merged_local.png", "measures.json"):
         assert (seed / name).exists(), name
     assert (out / "tables.md").exists() and (out / "tables.csv").exists()
@@ -144,7 +144,7 @@ def test_sim_user_errors_are_one_line(tmp_path):
 
 
 def test_robot_config_defaults_load_back(tmp_path):
-    from graphslam.config import load_config
+    from common.settings import load_config
     from hardware.runtime import RobotConfig
 
     result = runner.invoke(app, ["config", "robot"])

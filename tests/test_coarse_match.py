@@ -2,8 +2,13 @@ import math
 
 import numpy as np
 
-from graphslam.coarse_match import coarse_starts, heading_corrections, segment_directions, translation_correction
-from graphslam.types import Pose2
+from common.types import Pose2
+from graphslam.coarse_match import (
+    coarse_starts,
+    heading_corrections,
+    segment_directions,
+    translation_correction,
+)
 from tests.synthetic import scan_at
 
 TRUE = Pose2(-1.0, 0.5, 0.3)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from common.types import Odometry, Pose2, Scan
 from graphslam.dead_reckoning import DeadReckoning
 from graphslam.slam import FrontendConfig
-from graphslam.types import Odometry, Pose2, Scan
 
 
 def _scan(stamp):

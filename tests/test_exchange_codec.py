@@ -9,8 +9,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from exchange import DecodeError, MapMessage, PoseMessage, SequenceTracker, decode, encode
-from exchange import codec
+from exchange import (
+    DecodeError,
+    MapMessage,
+    PoseMessage,
+    SequenceTracker,
+    codec,
+    decode,
+    encode,
+)
 from occupancy import FREE, OCCUPIED, UNKNOWN, MapImage
 
 
@@ -125,9 +132,20 @@ def test_a_restarted_sender_is_accepted_and_its_old_session_retired():
 
 def test_sources_and_kinds_are_tracked_separately():
     tracker = SequenceTracker()
-    decode(encode(_map_message(seq=3, source=1)), tracker=tracker)
-    decode(encode(_map_message(seq=3, source=2)), tracker=tracker)
-    decode(encode(PoseMessage(1, 3, 0.0, 0.0, 0.0, 0.0, session=7)), tracker=tracker)
+    map_1, map_2 = _map_message(seq=3, source=1), _map_message(seq=3, source=2)
+    pose_1 = PoseMessage(1, 3, 0.0, 0.5, -0.5, 1.0, session=7)
+    got_1 = decode(encode(map_1), tracker=tracker)
+    got_2 = decode(encode(map_2), tracker=tracker)  # same seq, other source: not a replay
+    assert decode(encode(pose_1), tracker=tracker) == pose_1  # same source and seq, other kind
+    assert (type(got_1), got_1.source_id, got_1.seq) == (MapMessage, 1, 3)
+    assert (type(got_2), got_2.source_id, got_2.seq) == (MapMessage, 2, 3)
+    np.testing.assert_array_equal(got_2.image.pixels, map_2.image.pixels)
+    # ...yet each (source, kind) remembers its own last seq
+    assert _reason(encode(map_1), tracker=tracker) == "replayed"
+    assert _reason(encode(map_2), tracker=tracker) == "replayed"
+    assert _reason(encode(pose_1), tracker=tracker) == "replayed"
+    assert decode(encode(_map_message(seq=4, source=1)), tracker=tracker).seq == 4
+    assert _reason(encode(map_2), tracker=tracker) == "replayed"  # source 1 moving on changes nothing for 2
 
 
 def test_refused_messages_do_not_advance_the_tracker():
@@ -135,10 +153,13 @@ def test_refused_messages_do_not_advance_the_tracker():
     forged = encode(_map_message(seq=1000), "attacker")
     assert _reason(forged, key="k", tracker=tracker) == "bad_signature"
     corrupt = bytearray(encode(_map_message(seq=999)))
-    corrupt[-20:-12] = b"\xff" * 8  # inside the compressed image data
-    with pytest.raises(DecodeError):
-        decode(bytes(corrupt), tracker=tracker)
-    decode(encode(_map_message(seq=1)), tracker=tracker)
+    corrupt[-20:-12] = b"\xff" * 8  # inside the compressed image data: passes the IHDR check, fails to inflate
+    assert _reason(bytes(corrupt), tracker=tracker) == "corrupt_png"
+    sent = _map_message(seq=1)
+    got = decode(encode(sent), tracker=tracker)  # seq 1 is still new: neither 1000 nor 999 was recorded
+    assert (got.source_id, got.seq, got.session) == (2, 1, 7)
+    np.testing.assert_array_equal(got.image.pixels, sent.image.pixels)
+    assert _reason(encode(sent), tracker=tracker) == "replayed"  # and the accepted one was
 
 
 def test_foreign_swarm_is_refused():

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graphslam.types import Pose2
-from hardware.fake_devices import FakeRobot, SegmentWorld
+from common.types import Pose2
+from hardware.fakes import FakeRobot, SegmentWorld
 from hardware.rvr import RvrConfig, SpheroRvr
 from hardware.ydlidar import X4Config, YdlidarX4
 
@@ -56,7 +56,7 @@ def test_robot_lidar_follows_the_rvr():
 def test_command_line_prints_paths_and_serves_until_terminated(tmp_path):
     link = tmp_path / "x4"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hardware.fake_devices", "x4", "--link", str(link), "--hz", "8"],
+        [sys.executable, "-m", "hardware.fakes", "x4", "--link", str(link), "--hz", "8"],
         cwd=ROOT, stdout=subprocess.PIPE, text=True,
     )
     try:

@@ -11,8 +11,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from graphslam.types import Pose2, Scan
-from occupancy import FREE, OCCUPIED, UNKNOWN, GridConfig, GridError, MapImage, OccupancyGrid, rasterise
+from common.types import Pose2, Scan
+from occupancy import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    GridConfig,
+    GridError,
+    MapImage,
+    OccupancyGrid,
+    rasterise,
+)
 
 RES = 0.05
 #: Walls through the middle of a cell row/column, so no hit falls on a cell boundary.
@@ -134,9 +143,9 @@ def test_a_beam_beyond_the_max_usable_range_only_clears():
     assert image.value_at(0.025, 0.525) == OCCUPIED
 
 
-def test_scans_range_max_is_the_default_usable_range():
+def test_without_a_usable_range_the_scans_range_max_is_used():
     scan = scan_of([0.8, 1.5, np.inf], angle_increment=math.pi / 2, range_max=1.0)
-    grid = OccupancyGrid(GridConfig(mark_no_return_free_to=5.0))
+    grid = OccupancyGrid(GridConfig(max_usable_range=None, mark_no_return_free_to=5.0))
     grid.insert_scan(Pose2(0.0, 0.0, 0.0), scan)
     image = grid.to_map_image()
     assert image.value_at(0.825, 0.025) == OCCUPIED  # a return below range_max is a hit

@@ -3,7 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.arena import Arena, rectangle
+from common.geometry import rectangle
+from sim.arena import Arena
 from sim.lidar import Lidar, LidarConfig
 from sim.robot import Fleet, RobotConfig
 

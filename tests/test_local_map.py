@@ -1,8 +1,8 @@
 import numpy as np
 
-from graphslam.local_map import LocalMapper
+from common.types import Scan
 from graphslam.slam import GraphSlam, SlamConfig
-from graphslam.types import Scan
+from node.local_map import LocalMapper
 from occupancy import FREE, OCCUPIED
 from occupancy.grid import GridConfig, rasterise
 from tests.synthetic import drifting_odometry, loop_path, stream

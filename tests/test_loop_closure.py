@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 
+from common.types import Pose2
 from graphslam.loop_closure import LoopCloser, LoopClosureConfig
 from graphslam.registration import voxel_downsample
-from graphslam.types import Pose2
 from tests.synthetic import loop_path, scan_at
 
 

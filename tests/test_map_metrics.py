@@ -3,9 +3,15 @@ import math
 import numpy as np
 import pytest
 
+from common.geometry import rectangle
 from occupancy import FREE, UNKNOWN, MapImage
-from occupancy.metrics import free_cells, occupied_cells, orange_correspondence, score_map
-from sim.arena import Arena, rectangle
+from occupancy.metrics import (
+    free_cells,
+    occupied_cells,
+    orange_correspondence,
+    score_map,
+)
+from sim.arena import Arena
 
 TRUTH = Arena([rectangle((0.0, 0.0), (4.0, 4.0))]).truth_map(0.05)
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.types import Odometry, Pose2
 from graphslam.metrics import (
     MetricsError,
     absolute_trajectory_error,
@@ -17,7 +18,6 @@ from graphslam.metrics import (
 )
 from graphslam.readers import open_log
 from graphslam.trajectory import Trajectory, read_tum
-from graphslam.types import Odometry, Pose2
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 

@@ -1,7 +1,7 @@
 import math
 
+from common.types import Odometry, Pose2
 from graphslam.odometry import OdometryBuffer
-from graphslam.types import Odometry, Pose2
 
 
 def test_interpolates_between_samples_including_angle_wrap():

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from graphslam.config import MapConfig
+from common.types import Odometry, Scan
 from graphslam.metrics import absolute_trajectory_error
-from graphslam.offline import map_log
 from graphslam.readers import open_log
 from graphslam.trajectory import read_tum
-from graphslam.types import Odometry, Scan
+from node.config import MapConfig
+from node.offline import map_log
 from occupancy import MapImage
 from occupancy.grid import GridConfig, rasterise
 from occupancy.metrics import stray_returns

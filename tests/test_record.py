@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from graphslam.config import MapConfig, ReaderConfig
-from graphslam.offline import map_log
+from common.types import Scan
 from graphslam.readers import open_log
-from graphslam.types import Scan
+from node.config import MapConfig, ReaderConfig
+from node.offline import map_log
 from sim.record import Recording, carmen_rawlaser
 from sim.runner import run
 from tests.tiny_swarm import tiny_spec
@@ -12,7 +12,7 @@ from tests.tiny_swarm import tiny_spec
 
 def _record(tmp_path, steps=60):
     spec = tiny_spec(tmp_path, steps=steps)
-    recording = Recording(spec.scenario, tmp_path / "rec")
+    recording = Recording(spec, tmp_path / "rec")
     try:
         result = run(spec, 1, recording)
     finally:

@@ -3,8 +3,13 @@ import math
 import numpy as np
 import pytest
 
-from graphslam.registration import PointMap, RegistrationConfig, Registrar, voxel_downsample
-from graphslam.types import Pose2
+from common.types import Pose2
+from graphslam.registration import (
+    PointMap,
+    Registrar,
+    RegistrationConfig,
+    voxel_downsample,
+)
 from tests.synthetic import scan_at
 
 

@@ -3,7 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.arena import Arena, rectangle
+from common.geometry import rectangle
+from sim.arena import Arena
 from sim.robot import Fleet, OdometryNoise, RobotConfig, integrate
 
 ROOM = Arena([rectangle((0.0, 0.0), (4.0, 4.0))])  # walls at ±2 m

@@ -14,9 +14,10 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from common.types import Odometry, Pose2, Scan
 from graphslam.readers import LogError, open_log
-from graphslam.readers.rosbag import Ros1Records, TfChain
-from graphslam.types import Odometry, Pose2, Scan
+from graphslam.readers.ros1_records import Ros1Records
+from graphslam.readers.tf_chain import TfChain
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 

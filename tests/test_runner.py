@@ -4,7 +4,8 @@ import pytest
 from occupancy.canvas import resample_onto
 from occupancy.metrics import free_cells
 from sim.measures import measure
-from sim.runner import SimError, load_run, run
+from sim.runner import run
+from sim.scenario import ScenarioError, load_scenario
 from tests.tiny_swarm import tiny_run_file, tiny_spec
 
 
@@ -79,10 +80,15 @@ def test_slam_every_feeds_every_nth_sweep(tmp_path):
 
 
 def test_builtin_scenarios_load_with_their_settings():
-    spec = load_run("thesis-1")
-    assert spec.node.protocol.threshold == 8.0 and spec.node.grid.max_usable_range == 0.4
-    assert spec.node.publish_interval == spec.swarm.publish_interval
-    assert load_run("thesis-2").node.protocol.threshold == 4.0
+    node = load_scenario("thesis-1").node_config()
+    assert node.protocol.threshold == 8.0 and node.grid.max_usable_range == 0.4
+    assert node.swarm.publish_interval == 20.0 and node.swarm.slam_every == 5
+    assert load_scenario("thesis-2").node_config().protocol.threshold == 4.0
+
+
+def test_a_slam_down_fault_turns_that_robots_pose_source_off(tmp_path):
+    scenario = tiny_spec(tmp_path, robots=3, faults={"slam_down": ["rvr1"]})
+    assert [scenario.node_config(rid).swarm.pose_source for rid in range(3)] == ["slam", "off", "slam"]
 
 
 @pytest.mark.parametrize(
@@ -95,11 +101,11 @@ def test_builtin_scenarios_load_with_their_settings():
         ({"faults": {"drop_probabilty": 0.3}}, "drop_probabilty"),
     ],
 )
-def test_bad_run_files_raise_sim_error(tmp_path, sections, message):
-    with pytest.raises(SimError, match=message):
-        load_run(tiny_run_file(tmp_path, **sections))
+def test_bad_run_files_raise_scenario_error(tmp_path, sections, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(tiny_run_file(tmp_path, **sections))
 
 
-def test_unknown_scenario_raises_sim_error():
-    with pytest.raises(SimError, match="no built-in scenario"):
-        load_run("thesis-99")
+def test_unknown_scenario_raises_scenario_error():
+    with pytest.raises(ScenarioError, match="no built-in scenario"):
+        load_scenario("thesis-99")

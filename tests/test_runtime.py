@@ -23,26 +23,18 @@ import numpy as np
 import pytest
 import yaml
 
-from graphslam.config import ConfigError, load_config
+from common.settings import ConfigError, load_config
+from common.types import Odometry, Pose2, Scan
 from graphslam.trajectory import read_tum
-from graphslam.types import Odometry, Pose2, Scan
-from hardware.fake_devices import FakeRobot, SegmentWorld
-from hardware.runtime import (
-    Backoff,
-    BehaviourSection,
-    DeviceLink,
-    ExternalCommands,
-    LidarRandomWalk,
-    OdometryStitcher,
-    ReconnectConfig,
-    RobotConfig,
-    RobotRuntime,
-    ScanRate,
-    Status,
-    format_status,
-    save_map,
-    tank_from_twist,
-)
+from hardware.driving import ExternalCommands, LidarRandomWalk, tank_from_twist
+from hardware.fakes import FakeRobot, SegmentWorld
+from hardware.odometry_stitch import OdometryStitcher
+from hardware.robot_config import BehaviourSection, ReconnectConfig, RobotConfig
+from hardware.runtime import RobotRuntime
+from hardware.status import ScanRate, Status, format_status
+from hardware.supervision import Backoff, DeviceLink
+from node.config import NodeConfig
+from node.outputs import write_robot
 from occupancy import FREE, OCCUPIED, UNKNOWN, MapImage
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,8 +46,9 @@ EXAMPLES = ROOT / "hardware" / "examples"
 
 def test_shipped_examples_load_and_describe_a_four_robot_swarm():
     single = load_config(RobotConfig, EXAMPLES / "robot.yaml")
-    assert single.grid.max_usable_range == pytest.approx(0.4)  # the thesis' maxUrange
     configs = [load_config(RobotConfig, EXAMPLES / f"rvr{i}.yaml") for i in range(4)]
+    for c in (single, *configs):  # the thesis' maxUrange, set explicitly (the grid's default is 30 m)
+        assert c.grid.max_usable_range == pytest.approx(0.4)
     assert [c.robot.id for c in configs] == [0, 1, 2, 3]
     assert len({c.robot.initial_pose for c in configs}) == 4
     assert all(c.protocol.swarm_ids == [0, 1, 2, 3] and c.protocol.threshold == 8.0 for c in configs)
@@ -65,19 +58,24 @@ def test_shipped_examples_load_and_describe_a_four_robot_swarm():
     assert len({tuple(sorted(c.zenoh.endpoints)) for c in configs}) == 4
 
 
-def test_defaults_follow_the_thesis_and_keep_depthai_unloaded():
+def test_the_node_sections_keep_their_owners_defaults_and_depthai_stays_unloaded():
     code = (
-        "import sys; from hardware.runtime import RobotConfig; c = RobotConfig(); "
-        "print(c.grid.max_usable_range, c.protocol.map_update_interval, c.camera.mode, 'depthai' in sys.modules)"
+        "import sys; from hardware.robot_config import RobotConfig; c = RobotConfig(); "
+        "print(c.protocol.map_update_interval, c.camera.mode, 'depthai' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
-    assert out.stdout.split() == ["0.4", "2.0", "oakd", "False"]
+    assert out.stdout.split() == ["2.0", "oakd", "False"]
+    node = NodeConfig()
+    config = RobotConfig()
+    assert (config.slam, config.grid, config.protocol, config.swarm) == (node.slam, node.grid, node.protocol, node.swarm)
 
 
 @pytest.mark.parametrize(
     "overlay, message",
     [
-        ({"lidar": {"prot": "/dev/ttyUSB1"}}, "lidar: unknown setting(s) prot"),
+        ({"lidar": {"prot": "/dev/ttyUSB1"}}, "lidar.prot: Extra inputs are not permitted"),
+        ({"rvr": {"wake_delay": 1.0}}, "rvr.wake_delay: Extra inputs are not permitted"),
+        ({"swarm": {"pose_source": "gps"}}, "swarm.pose_source"),
         ({"robot": {"id": 7}, "protocol": {"swarm_ids": [0, 1]}}, "robot.id 7 is not in protocol.swarm_ids"),
         ({"camera": {"mode": "webcam"}}, "camera.mode"),
         ({"behaviour": {"walk": {"turn_min": 3.0, "turn_max": 1.0}}}, "turn_min"),
@@ -205,25 +203,29 @@ def test_device_link_streams_reconnects_with_backoff_and_drops_oldest_when_full(
     assert link.dropped == 6 and link.drain() == [1, 2, 3, 4]  # 10 streamed into a queue of 4
 
 
-def test_maps_are_written_in_map_server_format_with_a_rendering(tmp_path):
+def test_a_robot_writes_map_server_maps_with_renderings_the_trajectory_and_its_summary(tmp_path):
     pixels = np.full((40, 60), UNKNOWN, np.uint8)
     pixels[10:30, 10:50] = FREE
     pixels[10, 10:50] = OCCUPIED
     image = MapImage(pixels, 0.05, -1.0, -0.5)
-    save_map(image, tmp_path / "global_map.yaml", np.array([[-0.5, 0.0], [0.5, 0.2]]))
-    save_map(image, tmp_path / "global_map.yaml", np.zeros((0, 2)))  # again, over the old files
+    trajectory = [(0.0, Pose2(-0.5, 0.0, 0.0)), (0.1, Pose2(0.5, 0.2, 0.1))]
+    write_robot(tmp_path, None, image, trajectory, {"saves": 1})
+    write_robot(tmp_path, image, image, trajectory[:1], {"saves": 2})  # again, over the old files
     loaded = MapImage.load(tmp_path / "global_map.yaml")
     assert np.array_equal(loaded.pixels, pixels) and (loaded.origin_x, loaded.origin_y) == (-1.0, -0.5)
-    assert (tmp_path / "global_map.png").stat().st_size > 0
-    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == [
-        "global_map.pgm", "global_map.png", "global_map.yaml",
+    assert (tmp_path / "global_map.png").stat().st_size > 0 and (tmp_path / "map.png").stat().st_size > 0
+    assert len(read_tum(tmp_path / "trajectory.tum")[0]) == 1
+    assert json.loads((tmp_path / "summary.json").read_text()) == {"saves": 2}
+    assert sorted(p.name for p in tmp_path.iterdir()) == [  # no staged leftovers
+        "global_map.pgm", "global_map.png", "global_map.yaml", "map.pgm", "map.png", "map.yaml",
+        "summary.json", "trajectory.tum",
     ]
 
 
 def test_cli_reports_a_bad_config_in_one_line_with_exit_code_2(tmp_path):
     from typer.testing import CliRunner
 
-    from graphslam.cli import app
+    from cli.app import app
 
     bad = tmp_path / "robot.yaml"
     bad.write_text("robot: {id: 4}\nprotocol: {swarm_ids: [0, 1, 2, 3]}\n")
@@ -256,6 +258,7 @@ def _robot_config(tmp_path: Path, robot_id: int, pose: Pose2, ports: list[int]) 
         "lidar": {"port": str(tmp_path / f"x4-{robot_id}"), "motor_spinup_s": 0.0},
         "rvr": {"port": str(tmp_path / f"rvr-{robot_id}"), "wake_delay_s": 0.1},
         "camera": {"mode": "always", "detect_interval_s": 1.0},
+        "grid": {"max_usable_range": 0.4},  # the thesis' maxUrange
         # the fake robots drive in two copies of one room and never meet: let every map through the distance rule
         "protocol": {"swarm_id": "e2e", "swarm_ids": [0, 1], "max_distance": 20.0},
         "zenoh": {
@@ -274,13 +277,13 @@ def _robot_config(tmp_path: Path, robot_id: int, pose: Pose2, ports: list[int]) 
 
 def _graphslam(log: Path, *args: str) -> subprocess.Popen:
     """`graphslam ARGS` in a subprocess; stdout to ``log``.out, stderr to ``log``.err (a pipe could fill up)."""
-    code = "from graphslam.cli import app; app()"
+    code = "from cli.app import app; app()"
     with open(log.with_suffix(".out"), "w") as out, open(log.with_suffix(".err"), "w") as err:
         return subprocess.Popen([sys.executable, "-c", code, *args], cwd=ROOT, stdout=out, stderr=err)
 
 
 def _stats(out: Path) -> dict:
-    return json.loads((out / "stats.json").read_text())
+    return json.loads((out / "summary.json").read_text())
 
 
 def _wait_for(condition, timeout: float) -> None:
@@ -295,6 +298,7 @@ def _wait_for(condition, timeout: float) -> None:
     raise AssertionError("condition not met in time")
 
 
+@pytest.mark.slow  # about 28 s of real time
 def test_two_robots_drive_map_exchange_and_survive_an_unplugged_lidar(tmp_path):
     starts = [Pose2(2.0, -1.2, 0.0), Pose2(-2.0, 1.2, math.pi)]  # 1 m from a wall, facing it
     robots = [
@@ -315,7 +319,7 @@ def test_two_robots_drive_map_exchange_and_survive_an_unplugged_lidar(tmp_path):
         robots[1].rvr.sleep()  # streaming stops: the runtime must notice and wake it again
         _wait_for(lambda: not _stats(outs[0])["devices"]["lidar"]["up"], 5)
         scans_while_down = _stats(outs[0])["runtime"]["scans"]
-        for name in ("local_map.yaml", "local_map.pgm", "global_map.yaml", "global_map.pgm", "trajectory.tum"):
+        for name in ("map.yaml", "map.pgm", "global_map.yaml", "global_map.pgm", "trajectory.tum"):
             assert (outs[0] / name).stat().st_size > 0  # the map survives the unplugged lidar
         time.sleep(1.5)
         assert _stats(outs[0])["runtime"]["scans"] == scans_while_down
@@ -346,7 +350,7 @@ def test_two_robots_drive_map_exchange_and_survive_an_unplugged_lidar(tmp_path):
         stamps, poses = read_tum(outs[i] / "trajectory.tum")
         assert len(stamps) == stats["runtime"]["scans"] - stats["runtime"]["scans_dropped_by_slam"]
         # they map
-        local = MapImage.load(outs[i] / "local_map.yaml")
+        local = MapImage.load(outs[i] / "map.yaml")
         rows, cols = np.nonzero(local.pixels == OCCUPIED)
         assert len(rows) >= 5 and (local.pixels == FREE).sum() >= 50  # sparse: 0.4 m usable range (maxUrange)
         walls = SegmentWorld.room_with_box().segments
@@ -390,20 +394,20 @@ def test_a_robot_whose_slam_never_started_still_relays_received_maps(tmp_path):
     for _ in range(3):  # no lidar: the runtime shares a pose (its initial one) and an empty local map
         runtime.step(timeout_s=0.01)
         bus.deliver_due(math.inf)
-    assert runtime.agent.local_map is None and runtime.agent.global_map is None
-    assert not runtime.agent.perceive(0.0)  # nothing to send yet
+    assert runtime.node.local_map is None and runtime.node.global_map is None
+    assert not runtime.node.perceive(0.0)  # nothing to send yet
     peer.perceive(1.0)
     bus.deliver_due(math.inf)
     time.sleep(0.02)
     runtime.step(timeout_s=0.01)  # G = R: the received map, relayed on the next sighting
     bus.deliver_due(math.inf)
-    assert runtime.agent.stats.accepted == 1
-    assert np.array_equal(runtime.agent.global_map.pixels, pixels)
+    assert runtime.node.protocol_stats()["accepted"] == 1
+    assert np.array_equal(runtime.node.global_map.pixels, pixels)
     assert runtime.counts["maps_published"] >= 1 and peer.stats.received >= 1
     stats = runtime.shutdown()
     out = tmp_path / "out"
     assert MapImage.load(out / "global_map.yaml").pixels.shape == (20, 20)
-    assert not (out / "local_map.yaml").exists()
+    assert not (out / "map.yaml").exists()
     assert stats["runtime"]["scans"] == 0 and stats["agent"]["accepted"] == 1
 
 
@@ -417,4 +421,4 @@ def test_missing_devices_are_retried_while_the_robot_keeps_running(tmp_path):
         assert devices[name]["sessions"] == 0 and devices[name]["failures"] >= 2
     assert "no-x4" in devices["lidar"]["last_error"] and "no-rvr" in devices["rvr"]["last_error"]
     assert "no OAK device" in devices["camera"]["last_error"]
-    assert (tmp_path / "out" / "stats.json").exists()
+    assert (tmp_path / "out" / "summary.json").exists()

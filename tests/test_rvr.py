@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from graphslam.types import Pose2
+from common.types import Pose2
 from hardware import rvr
-from hardware.fake_devices import FakeRvr, FaultConfig, PtyLink
+from hardware.fakes import FakeRvr, FaultConfig, PtyLink
 from hardware.rvr import (
     LOCATOR,
     QUATERNION,

@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from exchange import AgentConfig
 from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario
 
 APOTHEM = 2.5 * math.sqrt(3) / 2
@@ -18,7 +19,7 @@ def test_the_six_thesis_scenarios_are_built_in():
         scenario.build_arena()  # every robot starts clear
         assert scenario.lidar.beams == 505 and scenario.lidar.rate == 10.0
         assert scenario.proximity.max_range == 0.4
-        assert scenario.grid["max_usable_range"] == 0.4
+        assert scenario.grid.max_usable_range == 0.4
 
 
 def spacing(scenario: Scenario) -> np.ndarray:
@@ -28,7 +29,7 @@ def spacing(scenario: Scenario) -> np.ndarray:
 def test_thesis_parameters():
     s1, s2, s3, s4, s5, s6 = (load_scenario(f"thesis-{n}") for n in range(1, 7))
     for s, steps, threshold, robots in ((s1, 2000, 8, 5), (s2, 2000, 4, 5), (s3, 2000, 8, 5), (s4, 5000, 8, 5), (s5, 5000, 8, 5), (s6, 5000, 8, 10)):
-        assert (s.steps, s.protocol["threshold"], len(s.robots)) == (steps, threshold, robots)
+        assert (s.steps, s.protocol.threshold, len(s.robots)) == (steps, threshold, robots)
     np.testing.assert_allclose(spacing(s1), 0.9)
     assert s1.arena == s2.arena and s1.robots == s2.robots
     assert s1.arena.rooms[0].radius == 2.5
@@ -70,7 +71,7 @@ def test_user_scenario_with_defaults(tmp_path):
     s = load_scenario(path)
     assert [r.name for r in s.robots] == ["rvr0", "scout"]
     assert s.duration == pytest.approx(1.0)
-    assert s.lidar.beams == 505 and s.protocol == {}
+    assert s.lidar.beams == 505 and s.protocol == AgentConfig()
 
 
 @pytest.mark.parametrize(

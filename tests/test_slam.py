@@ -2,8 +2,8 @@ import math
 
 import numpy as np
 
+from common.types import Odometry, Pose2, Scan
 from graphslam.slam import GraphSlam, SlamConfig
-from graphslam.types import Odometry, Pose2, Scan
 from tests.synthetic import drifting_odometry, loop_path, stream
 
 

@@ -8,8 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graphslam.trajectory import TrajectoryError, read_tum, write_tum, yaw_from_quaternion
-from graphslam.types import Pose2
+from common.types import Pose2
+from graphslam.trajectory import (
+    TrajectoryError,
+    read_tum,
+    write_tum,
+    yaw_from_quaternion,
+)
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from graphslam.types import Pose2
-from hardware.fake_devices import FakeX4, FaultConfig, PtyLink, SegmentWorld
+from common.types import Pose2
+from hardware.fakes import FakeX4, FaultConfig, PtyLink, SegmentWorld
 from hardware.ydlidar import (
     ChecksumError,
     DeviceInfo,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import yaml
 
-from sim.runner import RunSpec, load_run
+from sim.scenario import Scenario, load_scenario
 
 
 def tiny_run_file(folder: Path, robots: int = 2, steps: int = 300, **sections) -> Path:
@@ -16,7 +16,7 @@ def tiny_run_file(folder: Path, robots: int = 2, steps: int = 300, **sections) -
         "robots": [{"pose": [-0.6 + 1.2 * i / max(robots - 1, 1), 0.2 * (i % 2), 0.0]} for i in range(robots)],
         "steps": steps,
         "grid": {"resolution": 0.05, "max_usable_range": 0.4},
-        "swarm": {"publish_interval": 2.0},
+        "swarm": {"publish_interval": 2.0, "slam_every": 5},
     }
     for key, value in sections.items():
         data[key] = {**data.get(key, {}), **value}
@@ -25,5 +25,5 @@ def tiny_run_file(folder: Path, robots: int = 2, steps: int = 300, **sections) -
     return path
 
 
-def tiny_spec(folder: Path, **kwargs) -> RunSpec:
-    return load_run(tiny_run_file(folder, **kwargs))
+def tiny_spec(folder: Path, **kwargs) -> Scenario:
+    return load_scenario(tiny_run_file(folder, **kwargs))

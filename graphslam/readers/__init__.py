@@ -11,10 +11,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol
 
+from common.types import Odometry, Scan
 from graphslam.readers.carmen import FLASER_RANGE_MAX, CarmenReader
 from graphslam.readers.errors import LogError
 from graphslam.readers.rosbag import ROS2_SUFFIXES, RosbagReader, ros1_bag_version
-from graphslam.types import Odometry, Scan
 
 __all__ = ["CarmenReader", "LogError", "LogReader", "RosbagReader", "open_log"]
 

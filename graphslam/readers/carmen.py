@@ -32,8 +32,8 @@ from typing import IO
 
 import numpy as np
 
+from common.types import Odometry, Pose2, Scan, wrap_angle
 from graphslam.readers.errors import LogError
-from graphslam.types import Odometry, Pose2, Scan, wrap_angle
 
 FLASER_RANGE_MAX = 80.0
 """FLASER lines do not state the laser's range limit; SICK logs code "no return" as 81.83 or 81.91."""

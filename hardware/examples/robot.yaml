@@ -32,7 +32,8 @@ camera:
 
 grid:
   resolution: 0.05
-  max_usable_range: 0.4          # the thesis' Gmapping maxUrange: returns are cut to 0.4 m for the map
+  max_usable_range: 0.4          # not a default (30 m): the thesis' Gmapping maxUrange, returns are cut to
+                                 # 0.4 m for the map; set it in every robot's file
 
 protocol:
   swarm_id: swarm                # robots of one swarm share this name (it is in the Zenoh keys)
@@ -41,6 +42,11 @@ protocol:
   max_distance: 1.0              # ignore maps from robots farther away than this
   map_update_interval: 2.0       # re-rasterise the local map this often
   key: null                      # a shared secret signs and checks every message (HMAC-SHA256)
+
+swarm:
+  pose_source: slam              # slam | odometry (raw wheel odometry, a baseline) | off (no local map, relay only)
+  publish_interval: 0.0          # least time between two global-map messages; 0 = every sighting
+  slam_every: 1                  # feed every n-th scan to the pose source
 
 zenoh:
   endpoints: []                  # peers to connect to, e.g. [tcp/192.168.1.11:7447]
@@ -67,5 +73,5 @@ reconnect:                       # a dead driver is reopened after 0.5, 1, 2, 4,
   max_s: 10.0
 
 output:
-  directory: out/robot           # local_map / global_map .yaml+.pgm+.png, trajectory.tum, stats.json
+  directory: out/robot           # map (own) / global_map .yaml+.pgm+.png, trajectory.tum, summary.json
   save_interval_s: 10.0          # also written on Ctrl-C and SIGTERM

@@ -19,6 +19,9 @@ camera:
     detector:
       min_red_pixels: 300        # the detection threshold; tune it to the arena's light
 
+grid:
+  max_usable_range: 0.4          # the thesis' Gmapping maxUrange (not a default: the grid's is 30 m)
+
 protocol:
   swarm_id: thesis
   swarm_ids: [0, 1, 2, 3]

@@ -77,3 +77,7 @@ protocol:
   threshold: 8.0   # RMSD acceptance threshold (ch. 4.1)
   max_distance: 1.0        # messages from farther than 1 m are ignored (ch. 2.3)
   map_update_interval: 2.0 # map_saver re-spawn delay of 2 s (ch. 2.2.2)
+swarm:                     # each robot's pipeline (node.config.SwarmSection)
+  publish_interval: 20.0   # least time between two map messages of a robot (s); gives received counts of
+                           # the order of the thesis' Table 4.1 (docs/thesis-comparison.md)
+  slam_every: 5            # SLAM takes every 5th sweep: 10 Hz lidar -> 2 Hz SLAM and pose topic

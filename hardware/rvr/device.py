@@ -1,68 +1,36 @@
-"""Sphero RVR over its UART: the packet format, the commands a robot needs, odometry streaming.
+"""The Sphero RVR device: the commands a robot needs, and the driver that sends them over a serial port.
 
-Written from the RVR's public API description (no SDK code, no SDK dependency):
+Targets: (port << 4) | node, node 1 = Nordic (BT) processor, node 2 = ST processor;
+Sphero's own micro:bit library addresses them as ``0x11`` / ``0x12`` with source ``0x01``.
 
-* Packet: SOP ``8D``, flags, [target id], [source id], device id, command id,
-  sequence number, [error code, responses only], payload, checksum, EOP ``D8``.
-  Checksum = ``~sum(bytes between SOP and checksum) & 0xFF`` on unescaped bytes;
-  ``8D``, ``D8`` and ``AB`` inside a packet are sent as ``AB 05``, ``AB 50``, ``AB 23``.
-  Payloads are big-endian.
-* Targets: (port << 4) | node, node 1 = Nordic (BT) processor, node 2 = ST processor;
-  Sphero's own micro:bit library addresses them as ``0x11`` / ``0x12`` with source ``0x01``.
-* Commands used (device / command): power wake 13/0D (Nordic); drive raw motors 16/01,
-  reset yaw 16/06, custom control-system timeout 16/22 (uint16 ms), tank drive
-  normalised 16/33 (two int8), restore the default timeout 16/43 (ST); set all LEDs
-  1A/1A (uint32 mask + one byte per set bit, Nordic); sensor reset locator 18/13,
-  configure / start (uint16 period ms) / stop / clear streaming 18/39..3C and the
-  streaming data notification 18/3D (ST).
-* Streaming: a token names a slot of services; the notification payload is the token
-  (low nibble; high nibble 0 = valid) and, per service attribute, a big-endian uint32
-  scaled linearly from 0..2^32-1 onto the attribute's range. Quaternion (service 0x0000,
-  W X Y Z in -1..1) goes in token 1, Locator (0x0006, X Y in -16000..16000 m) in token 2.
-
-Frames: the locator has +Y forward (along the heading at the last yaw reset) and +X to
-the robot's right; its yaw follows the right-hand rule about the vertical axis (SDK:
-"yaw ... as a rotation around the (vertical) Z axis following the right hand rule",
-ISO 8855), so counter-clockwise is positive. REP-103 odometry is therefore
-``x = Y_loc, y = -X_loc, theta = yaw(quaternion)``.
+Commands used (device / command): power wake 13/0D (Nordic); drive raw motors 16/01,
+reset yaw 16/06, custom control-system timeout 16/22 (uint16 ms), tank drive
+normalised 16/33 (two int8), restore the default timeout 16/43 (ST); set all LEDs
+1A/1A (uint32 mask + one byte per set bit, Nordic); sensor reset locator 18/13,
+configure / start (uint16 period ms) / stop / clear streaming 18/39..3C and the
+streaming data notification 18/3D (ST).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import struct
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from enum import IntEnum, IntFlag
+from enum import IntEnum
 
 import serial
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
-from graphslam.types import Odometry, Pose2, wrap_angle
+from common.types import Odometry
+from hardware.rvr.framing import Flag, RvrError, RvrPacket, RvrPacketParser
+from hardware.rvr.streaming import STREAMED, OdometryDecoder
 
 log = logging.getLogger(__name__)
 
-SOP = 0x8D
-EOP = 0xD8
-ESC = 0xAB
-_ESCAPED = {SOP: 0x05, EOP: 0x50, ESC: 0x23}
-_UNESCAPED = {v: k for k, v in _ESCAPED.items()}
-MAX_FRAME_BYTES = 512  # escaped bytes between SOP and EOP; longer means a lost EOP
-
 HOST_ID = 0x01
-
-
-class Flag(IntFlag):
-    IS_RESPONSE = 0x01
-    REQUESTS_RESPONSE = 0x02
-    REQUESTS_ERROR_RESPONSE = 0x04
-    IS_ACTIVITY = 0x08
-    HAS_TARGET = 0x10
-    HAS_SOURCE = 0x20
-    EXTENDED_FLAGS = 0x80
 
 
 class Processor(IntEnum):
@@ -123,236 +91,9 @@ ALL_LEDS_MASK = 0x3FFFFFFF  # the 30 RGB channels (10 LEDs); bit 30 is the white
 ALL_LEDS_COUNT = 10
 
 
-class RvrError(Exception):
-    """The RVR, its link or its byte stream is unusable."""
-
-
-class RvrChecksumError(RvrError):
-    """A frame whose checksum does not match its bytes."""
-
-
-_FIELD_FLAGS = int(Flag.HAS_TARGET | Flag.HAS_SOURCE | Flag.IS_RESPONSE)
-
-
-@dataclass(frozen=True, slots=True)
-class RvrPacket:
-    """One packet. ``flags`` holds the request and activity bits; the target, source and
-    response bits follow from ``target``, ``source`` and ``error`` (set on responses only)."""
-
-    device: int
-    command: int
-    sequence: int
-    payload: bytes = b""
-    flags: int = 0
-    target: int | None = None
-    source: int | None = None
-    error: int | None = None
-
-    @property
-    def is_response(self) -> bool:
-        return self.error is not None
-
-    def encode(self) -> bytes:
-        """The framed, escaped bytes on the wire."""
-        flags = self.flags & ~_FIELD_FLAGS & 0xFF
-        body = bytearray([0])
-        if self.target is not None:
-            flags |= Flag.HAS_TARGET
-            body.append(self.target)
-        if self.source is not None:
-            flags |= Flag.HAS_SOURCE
-            body.append(self.source)
-        body += bytes([self.device, self.command, self.sequence])
-        if self.error is not None:
-            flags |= Flag.IS_RESPONSE
-            body.append(self.error)
-        body[0] = flags
-        body += self.payload
-        body.append(checksum(body))
-        return bytes([SOP]) + escape(body) + bytes([EOP])
-
-
-def checksum(body: bytes) -> int:
-    return ~sum(body) & 0xFF
-
-
-def escape(body: bytes) -> bytes:
-    out = bytearray()
-    for b in body:
-        if b in _ESCAPED:
-            out += bytes([ESC, _ESCAPED[b]])
-        else:
-            out.append(b)
-    return bytes(out)
-
-
-def unescape(data: bytes) -> bytes:
-    out = bytearray()
-    it = iter(data)
-    for b in it:
-        if b == ESC:
-            code = next(it, None)
-            if code not in _UNESCAPED:
-                raise RvrError(f"bad escape sequence AB {code if code is None else hex(code)}")
-            out.append(_UNESCAPED[code])
-        else:
-            out.append(b)
-    return bytes(out)
-
-
-def decode_frame(frame: bytes) -> RvrPacket:
-    """Decode the escaped bytes between SOP and EOP; raises ``RvrError``."""
-    body = unescape(frame)
-    if len(body) < 5:
-        raise RvrError(f"frame too short ({len(body)} bytes)")
-    if checksum(body[:-1]) != body[-1]:
-        raise RvrChecksumError(f"bad checksum {body[-1]:#04x}")
-    flags, i = body[0], 1
-    if flags & Flag.EXTENDED_FLAGS:
-        raise RvrError("extended flags are not supported")
-    target = source = error = None
-    if flags & Flag.HAS_TARGET:
-        target, i = body[i], i + 1
-    if flags & Flag.HAS_SOURCE:
-        source, i = body[i], i + 1
-    header = 4 if flags & Flag.IS_RESPONSE else 3
-    if len(body) - 1 < i + header:
-        raise RvrError("frame shorter than its header")
-    device, command, sequence = body[i : i + 3]
-    if flags & Flag.IS_RESPONSE:
-        error = body[i + 3]
-    payload = bytes(body[i + header : -1])
-    return RvrPacket(device, command, sequence, payload, flags & ~_FIELD_FLAGS, target, source, error)
-
-
-class RvrPacketParser:
-    """Packets out of an arbitrary byte stream; never raises, counts what it drops.
-
-    SOP and EOP never occur inside an escaped frame, so a new SOP always restarts
-    the search and garbage can swallow at most the frame it interrupts.
-    """
-
-    def __init__(self) -> None:
-        self._buf = bytearray()
-        self.packets = 0
-        self.bad_checksums = 0
-        self.malformed = 0
-        self.discarded_bytes = 0
-
-    def feed(self, data: bytes) -> list[RvrPacket]:
-        buf = self._buf
-        buf += data
-        out: list[RvrPacket] = []
-        while True:
-            start = buf.find(SOP)
-            if start < 0:
-                self._discard(len(buf))
-                return out
-            self._discard(start)
-            end = buf.find(EOP, 1)
-            restart = buf.find(SOP, 1)
-            if 0 < restart and (end < 0 or restart < end):
-                self.malformed += 1  # frame cut short by a new SOP
-                self._discard(restart)
-                continue
-            if end < 0:
-                if len(buf) > MAX_FRAME_BYTES:
-                    self.malformed += 1
-                    self._discard(1)
-                    continue
-                return out
-            frame = bytes(buf[1:end])
-            del buf[: end + 1]
-            try:
-                out.append(decode_frame(frame))
-                self.packets += 1
-            except RvrChecksumError:
-                self.bad_checksums += 1
-                self.discarded_bytes += len(frame) + 2
-            except RvrError:
-                self.malformed += 1
-                self.discarded_bytes += len(frame) + 2
-
-    def _discard(self, n: int) -> None:
-        if n:
-            self.discarded_bytes += n
-            del self._buf[:n]
-
-
-@dataclass(frozen=True, slots=True)
-class StreamingService:
-    service_id: int
-    token: int
-    ranges: tuple[tuple[float, float], ...]  # one (min, max) per attribute, in stream order
-
-    SIZE_32_BIT = 0x02
-
-    def configuration(self) -> bytes:
-        """Payload of configure-streaming for a slot holding only this service."""
-        return struct.pack(">BHB", self.token, self.service_id, self.SIZE_32_BIT)
-
-    def decode(self, data: bytes) -> tuple[float, ...]:
-        if len(data) != 4 * len(self.ranges):
-            raise RvrError(f"service {self.service_id:#06x}: {len(data)} bytes for {len(self.ranges)} values")
-        raw = struct.unpack(f">{len(self.ranges)}I", data)
-        return tuple(lo + (hi - lo) * r / 0xFFFFFFFF for r, (lo, hi) in zip(raw, self.ranges))
-
-    def encode(self, values: tuple[float, ...]) -> bytes:
-        """The inverse of ``decode`` (used by the fake RVR)."""
-        raw = [
-            min(max(round((v - lo) / (hi - lo) * 0xFFFFFFFF), 0), 0xFFFFFFFF)
-            for v, (lo, hi) in zip(values, self.ranges)
-        ]
-        return struct.pack(f">{len(raw)}I", *raw)
-
-
-QUATERNION = StreamingService(0x0000, 1, ((-1.0, 1.0),) * 4)  # W, X, Y, Z
-LOCATOR = StreamingService(0x0006, 2, ((-16000.0, 16000.0),) * 2)  # X, Y in metres
-STREAMED = (QUATERNION, LOCATOR)
-
-
-def quaternion_yaw(w: float, x: float, y: float, z: float) -> float:
-    """Rotation about the vertical axis (radians, counter-clockwise positive)."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def locator_to_odometry_pose(x_loc: float, y_loc: float, yaw: float) -> Pose2:
-    """RVR locator (Y forward, X right) and yaw → REP-103 pose (x forward, y left)."""
-    return Pose2(y_loc, -x_loc, wrap_angle(yaw))
-
-
-class OdometryDecoder:
-    """Streaming notifications → ``Odometry``, one per locator sample, with the latest yaw."""
-
-    def __init__(self) -> None:
-        self._yaw: float | None = None
-        self.samples = 0
-        self.invalid = 0
-
-    def add(self, packet: RvrPacket, stamp: float) -> Odometry | None:
-        if not packet.payload:
-            self.invalid += 1
-            return None
-        token, status, data = packet.payload[0] & 0x0F, packet.payload[0] >> 4, packet.payload[1:]
-        service = next((s for s in STREAMED if s.token == token), None)
-        if service is None or status != 0:
-            self.invalid += 1
-            return None
-        try:
-            values = service.decode(data)
-        except RvrError:
-            self.invalid += 1
-            return None
-        if service is QUATERNION:
-            self._yaw = quaternion_yaw(*values)
-            return None
-        if self._yaw is None:
-            return None
-        self.samples += 1
-        return Odometry(stamp, locator_to_odometry_pose(values[0], values[1], self._yaw))
-
-
 class RvrConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
     port: str = "/dev/ttyS0"
     baudrate: int = 115200
     stream_period_ms: int = Field(50, ge=33, description="the RVR streams no faster than every 33 ms")

@@ -7,22 +7,19 @@ trajectory), ``trajectory.tum`` (every scan's optimised pose, for evo) and
 
 from __future__ import annotations
 
-import json
 import time
 from contextlib import nullcontext
 from pathlib import Path
 
-import numpy as np
 from rich.console import Console
 from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-from graphslam.config import MapConfig
+from common.types import Odometry, Pose2, Scan
 from graphslam.readers import open_log
 from graphslam.slam import GraphSlam
-from graphslam.trajectory import write_tum
-from graphslam.types import Odometry, Pose2, Scan
+from node.config import MapConfig
+from node.outputs import MAP, TRAJECTORY, write_robot
 from occupancy.grid import rasterise
-from occupancy.render import render_png
 
 
 def map_log(log: str | Path, out_dir: str | Path, config: MapConfig, progress: bool = True) -> dict:
@@ -66,18 +63,10 @@ def map_log(log: str | Path, out_dir: str | Path, config: MapConfig, progress: b
             bar.update(task, description=f"{len(scans)} scans · final optimisation and map")
         slam.finish()
         trajectory = slam.trajectory()
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        outputs = {}
-        if scans:
-            grid_map = rasterise([p for _, p in trajectory], scans, config.grid)
-            outputs["map"] = str(grid_map.save(out / "map.yaml").name)
-            xy = np.array([[p.x, p.y] for _, p in trajectory])
-            outputs["png"] = str(render_png(grid_map, out / "map.png", {"trajectory": xy}).name)
-        write_tum(out / "trajectory.tum", trajectory)
-        outputs["trajectory"] = "trajectory.tum"
+        grid_map = rasterise([p for _, p in trajectory], scans, config.grid) if scans else None
     wall = time.perf_counter() - started
     duration = (last_stamp - first_stamp) if scans else 0.0
+    outputs = {"map": f"{MAP}.yaml", "png": f"{MAP}.png"} if grid_map is not None else {}
     summary = {
         "log": str(log),
         "description": reader.description,
@@ -87,7 +76,7 @@ def map_log(log: str | Path, out_dir: str | Path, config: MapConfig, progress: b
         "log_duration_s": round(duration, 3),
         "wall_time_s": round(wall, 3),
         "real_time_factor": round(duration / wall, 2) if wall > 0 else None,
-        "outputs": outputs,
+        "outputs": {**outputs, "trajectory": TRAJECTORY},
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_robot(out_dir, grid_map, None, trajectory, summary)
     return summary

@@ -9,11 +9,16 @@ from typing import Optional
 
 import typer
 
-from graphslam.config import ConfigError, MapConfig, dump_config, load_config
-from graphslam.metrics import MetricsError, absolute_trajectory_error, relative_motion_error
+from common.settings import ConfigError, deep_merge, dump_config, load_config
+from common.types import Pose2
+from graphslam.metrics import (
+    MetricsError,
+    absolute_trajectory_error,
+    relative_motion_error,
+)
 from graphslam.readers import LogError
 from graphslam.trajectory import TrajectoryError, read_tum
-from graphslam.types import Pose2
+from node.config import MapConfig
 
 app = typer.Typer(help="Swarm graph-SLAM: pose-graph maps from logs, simulated swarms and robots.", no_args_is_help=True, add_completion=False)
 eval_app = typer.Typer(help="Trajectory and map metrics.", no_args_is_help=True)
@@ -40,7 +45,7 @@ def map_command(
     progress: bool = typer.Option(True, help="show a progress line"),
 ) -> None:
     """Map one robot's recorded log: map.pgm/.yaml, map.png, trajectory.tum, summary.json."""
-    from graphslam.offline import map_log
+    from node.offline import map_log
 
     try:
         overrides: dict = {"reader": {k: v for k, v in (("scan_topic", scan_topic), ("odom_topic", odom_topic)) if v}}
@@ -72,7 +77,7 @@ def config_command(
     if kind == "map":
         typer.echo(dump_config(MapConfig()), nl=False)
     elif kind == "robot":
-        from hardware.runtime import RobotConfig
+        from hardware.robot_config import RobotConfig
 
         typer.echo(dump_config(RobotConfig()), nl=False)
     else:
@@ -102,8 +107,6 @@ def _parse_set(items: list[str]) -> dict:
     """``KEY.PATH=VALUE`` overrides (VALUE read as YAML) -> a nested mapping."""
     import yaml
 
-    from graphslam.config import deep_merge
-
     merged: dict = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -129,10 +132,15 @@ def sim_command(
 ) -> None:
     """Simulate a swarm: maps, trajectories and protocol stats per robot, the thesis' tables, figures."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from sim.batch import Job, parse_seeds, plan, run_batch
-    from sim.runner import SimError
     from sim.tables import build_tables, markdown, write_tables
 
     try:
@@ -157,7 +165,7 @@ def sim_command(
             measures = run_batch(jobs, out, workers, record, advance)
         rows = build_tables(measures)
         write_tables(rows, out)
-    except (SimError, *USER_ERRORS) as exc:
+    except USER_ERRORS as exc:
         fail(str(exc))
     typer.echo(markdown(rows), nl=False)
     wall = sum(m["wall_time_s"] for m in measures)
@@ -193,7 +201,8 @@ def robot_command(
     no_camera: bool = typer.Option(False, "--no-camera", help="run without the camera: receive maps, never send"),
 ) -> None:
     """Run one robot of the swarm: drivers, random walk, online SLAM, map exchange over Zenoh."""
-    from hardware.runtime import RobotConfig, RobotRuntimeError, run_robot
+    from hardware.robot_config import RobotConfig
+    from hardware.runtime import RobotRuntimeError, run_robot
 
     try:
         overrides: dict = {}
@@ -202,12 +211,12 @@ def robot_command(
         if no_camera:
             overrides["camera"] = {"mode": "never"}
         cfg = load_config(RobotConfig, config, overrides)
-        stats = run_robot(cfg, duration)
+        summary = run_robot(cfg, duration)
     except (RobotRuntimeError, *USER_ERRORS) as exc:
         fail(str(exc))
-    agent = stats["agent"]
+    agent = summary["agent"]
     typer.echo(
-        f"robot {stats['robot_id']}: {stats['runtime']['scans']} scans, {stats['slam']['keyframes']} keyframes, "
+        f"robot {summary['robot_id']}: {summary['runtime']['scans']} scans, {summary['slam']['keyframes']} keyframes, "
         f"maps sent {agent['maps_sent']} received {agent['received']} accepted {agent['accepted']} "
         f"-> {cfg.output.directory}"
     )

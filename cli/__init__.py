@@ -1,0 +1,1 @@
+"""The ``graphslam`` command line: the top layer, above every other package."""
