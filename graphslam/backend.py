@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from dataclasses import dataclass
 from typing import Literal
 
 import gtsam
@@ -37,6 +38,17 @@ class BackendConfig(BaseModel):
     final_batch: bool = Field(True, description="offline runs: finish with a Levenberg-Marquardt batch optimisation")
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class Constraint:
+    """One between-factor as measured: keyframe ``j``'s pose in keyframe ``i``'s frame, with its information."""
+
+    kind: str  # "odometry", "scan_match" or "loop_closure"
+    i: int
+    j: int
+    motion: Pose2
+    information: np.ndarray  # 3×3 over GTSAM's Pose2 tangent (x, y, theta)
+
+
 def to_gtsam(pose: Pose2) -> gtsam.Pose2:
     return gtsam.Pose2(pose.x, pose.y, pose.theta)
 
@@ -60,6 +72,7 @@ class PoseGraph:
         self._new_values = gtsam.Values()
         self._estimate = gtsam.Values()
         self.factor_counts: Counter[str] = Counter()
+        self.constraints: list[Constraint] = []
         base = config.robust_kernel_width
         self._robust = (
             gtsam.noiseModel.mEstimator.Cauchy.Create(base)
@@ -86,18 +99,23 @@ class PoseGraph:
         return gtsam.noiseModel.Diagonal.Sigmas(np.array([s_xy, s_xy, s_th]))
 
     def add_odometry(self, i: int, j: int, motion: Pose2) -> None:
-        self._add(gtsam.BetweenFactorPose2(X(i), X(j), to_gtsam(motion), self.odometry_noise(motion)), "odometry")
+        noise = self.odometry_noise(motion)
+        self._add_between(Constraint("odometry", i, j, motion, np.linalg.inv(noise.covariance())), noise)
 
     def add_scan_match(self, i: int, j: int, motion: Pose2, information: np.ndarray) -> None:
-        noise = gtsam.noiseModel.Gaussian.Information(information)
-        self._add(gtsam.BetweenFactorPose2(X(i), X(j), to_gtsam(motion), noise), "scan_match")
+        self._add_between(Constraint("scan_match", i, j, motion, information), gtsam.noiseModel.Gaussian.Information(information))
 
     def add_loop_closure(self, i: int, j: int, motion: Pose2, information: np.ndarray, robust: bool = True) -> None:
         """A loop closure; ``robust=False`` only for closures verified beyond one registration."""
         noise = gtsam.noiseModel.Gaussian.Information(information)
         if robust:
             noise = gtsam.noiseModel.Robust.Create(self._robust, noise)
-        self._add(gtsam.BetweenFactorPose2(X(i), X(j), to_gtsam(motion), noise), "loop_closure")
+        self._add_between(Constraint("loop_closure", i, j, motion, information), noise)
+
+    def _add_between(self, constraint: Constraint, noise: gtsam.noiseModel.Base) -> None:
+        self.constraints.append(constraint)
+        c = constraint
+        self._add(gtsam.BetweenFactorPose2(X(c.i), X(c.j), to_gtsam(c.motion), noise), c.kind)
 
     def _add(self, factor, kind: str) -> None:
         self._new_factors.add(factor)

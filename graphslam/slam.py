@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from common.types import Odometry, Pose2, Scan
-from graphslam.backend import BackendConfig, PoseGraph
+from graphslam.backend import BackendConfig, Constraint, PoseGraph
 from graphslam.loop_closure import LoopCloser, LoopClosureConfig
 from graphslam.odometry import OdometryBuffer
 from graphslam.registration import PointMap, Registrar, RegistrationConfig
@@ -200,6 +200,11 @@ class GraphSlam:
         if self.config.backend.final_batch and self.keyframes:
             self._graph.optimise_batch()
             self._kf = self._graph.pose_array()
+
+    @property
+    def constraints(self) -> list[Constraint]:
+        """Every between-factor of the graph as measured, in the order they were added."""
+        return self._graph.constraints
 
     @property
     def factor_counts(self) -> dict[str, int]:

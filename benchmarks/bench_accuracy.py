@@ -1,0 +1,164 @@
+"""Accuracy of the engine on every shared log, as the median and the worst of perturbed runs.
+
+    python benchmarks/bench_accuracy.py [--data ../shared/data] [--runs 5] [--workers 2] [--logs NAME ...]
+
+Each log with ground truth runs ``--runs`` times, the known initial heading
+perturbed by -2, -1, 0, 1, 2 × 1 mrad (a chaotic engine turns such a change into
+metres; a sound one into millimetres). Per run: ATE RMSE after SE(2) alignment,
+the relative error per step (Kümmerle et al. 2009), χ² per degree of freedom of
+the scan-match factors against the ground truth (≈ 1 when their information is
+calibrated; the median of a calibrated χ²(3)/3 is 0.79), loop closures accepted,
+rejected and wrong (more than 0.3 m or 3° off the ground truth), wall time and
+real-time factor. ``mit-csail.clf`` has no ground truth here: its figure is the
+share of returns more than one cell from any wall of their own map (≤ 10 m),
+≈ 0 for a consistent map.
+
+Every run is a process of its own (``--workers`` at a time), through the same
+engine as ``graphslam map``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+LOGS = (
+    "intel-semisynth.clf",
+    "acapulco-semisynth.clf.gz",
+    "freiburg-079-semisynth.clf.gz",
+    "freiburg-campus-semisynth.clf.gz",
+    "infinite-corridor-semisynth.clf.gz",
+    "mit-csail.clf",
+)
+WRONG_CLOSURE = (0.3, math.radians(3.0))  # [m, rad]
+
+CHILD = r"""
+import json, math, resource, sys, time
+import gtsam
+import numpy as np
+from common.types import Odometry, Pose2, Scan
+from graphslam.metrics import absolute_trajectory_error, relative_motion_error
+from graphslam.readers import open_log
+from graphslam.slam import GraphSlam
+from graphslam.trajectory import Trajectory, read_tum
+from node.config import MapConfig
+from occupancy.grid import rasterise
+from occupancy.metrics import stray_returns
+
+log, gt_path, dtheta = sys.argv[1], sys.argv[2], float(sys.argv[3])
+wrong_m, wrong_rad = float(sys.argv[4]), float(sys.argv[5])
+config = MapConfig()
+slam = GraphSlam(config.slam, Pose2(0.0, 0.0, dtheta))
+reader = open_log(log)
+scans, first, last = [], None, None
+started = time.perf_counter()
+crash = None
+try:
+    for item in reader:
+        if isinstance(item, Odometry):
+            slam.add_odometry(item)
+        elif slam.add_scan(item) is not None:
+            scans.append(item)
+            first = item.stamp if first is None else first
+            last = item.stamp
+    slam.finish()
+except Exception as exc:  # a crash is a result here, reported as such
+    crash = f"{type(exc).__name__}: {exc}"
+wall = time.perf_counter() - started
+out = {"wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
+       "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+       "closures_accepted": slam._loops.accepted, "closures_rejected": slam._loops.rejected}
+trajectory = slam.trajectory()
+estimate = Trajectory(np.array([s for s, _ in trajectory]), np.array([(p.x, p.y, p.theta) for _, p in trajectory]).reshape(-1, 3))
+if gt_path != "-" and crash is None:
+    gt = read_tum(gt_path)
+    ate = absolute_trajectory_error(gt, estimate)
+    rpe = relative_motion_error(gt, estimate)
+    out.update(ate=ate.rmse, ate_max=ate.max, rpe_t=rpe.translation_mean, rpe_r_deg=math.degrees(rpe.rotation_mean))
+    index = {round(float(s), 3): i for i, s in enumerate(gt.stamps)}
+    kf_truth = [index.get(round(kf.stamp, 3)) for kf in slam.keyframes]
+    chi2, wrong = [], 0
+    for c in slam.constraints:
+        a, b = kf_truth[c.i], kf_truth[c.j]
+        if a is None or b is None or c.kind == "odometry":
+            continue
+        truth = gtsam.Pose2(*gt.poses[a]).between(gtsam.Pose2(*gt.poses[b]))
+        e = gtsam.Pose2.Logmap(gtsam.Pose2(c.motion.x, c.motion.y, c.motion.theta).between(truth))
+        if c.kind == "scan_match":
+            chi2.append(float(e @ c.information @ e) / 3.0)
+        elif math.hypot(e[0], e[1]) > wrong_m or abs(e[2]) > wrong_rad:
+            wrong += 1
+    out.update(chi2_mean=float(np.mean(chi2)) if chi2 else None, chi2_median=float(np.median(chi2)) if chi2 else None,
+               closures_wrong=wrong)
+elif crash is None:
+    poses = [p for _, p in trajectory]
+    checked = rasterise(poses, scans, config.grid.model_copy(update={"max_usable_range": 10.0}))
+    out["stray"] = stray_returns(checked, poses, scans, 10.0)
+print(json.dumps(out))
+"""
+
+
+def run_one(log: Path, dtheta: float) -> dict:
+    gt = Path(str(log).removesuffix(".gz").removesuffix(".clf") + ".gt.tum")
+    args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE)]
+    done = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True)
+    if done.returncode != 0:
+        return {"crash": (done.stderr.strip().splitlines() or ["?"])[-1]}
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _stats(runs: list[dict], key: str) -> tuple[float, float] | None:
+    values = [r[key] for r in runs if r.get(key) is not None]
+    return (statistics.median(values), max(values)) if values else None
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=Path(__file__).resolve().parents[1] / ".." / "shared" / "data")
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--logs", nargs="*", default=list(LOGS), help="file names under --data")
+    args = parser.parse_args()
+    offsets = [1e-3 * (k - (args.runs - 1) / 2) for k in range(args.runs)]
+    jobs = [(name, d) for name in args.logs if (args.data / name).exists() for d in offsets]
+    with ThreadPoolExecutor(args.workers) as pool:
+        results = list(pool.map(lambda job: run_one(args.data / job[0], job[1]), jobs))
+    by_log: dict[str, list[dict]] = {}
+    for (name, _), result in zip(jobs, results):
+        by_log.setdefault(name, []).append(result)
+
+    def cell(runs: list[dict], key: str, fmt: str) -> str:
+        s = _stats(runs, key)
+        return "-" if s is None else f"{s[0]:{fmt}} / {s[1]:{fmt}}"
+
+    print(f"{len(offsets)} runs per log, initial heading offsets {', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; "
+          "cells are median / worst")
+    header = ("log", "ATE m", "RPE m", "RPE deg", "chi2/dof mean", "closures acc", "rej", "wrong", "wall s", "x real time", "stray")
+    print(" | ".join(header))
+    for name, runs in by_log.items():
+        crashes = [r["crash"] for r in runs if r.get("crash")]
+        rtf = [r["duration_s"] / r["wall_s"] for r in runs if r.get("wall_s")]
+        row = [
+            name.split(".")[0],
+            cell(runs, "ate", ".3f"),
+            cell(runs, "rpe_t", ".4f"),
+            cell(runs, "rpe_r_deg", ".2f"),
+            cell(runs, "chi2_mean", ".1f"),
+            cell(runs, "closures_accepted", ".0f"),
+            cell(runs, "closures_rejected", ".0f"),
+            cell(runs, "closures_wrong", ".0f"),
+            cell(runs, "wall_s", ".1f"),
+            f"{statistics.median(rtf):.1f}" if rtf else "-",
+            cell(runs, "stray", ".3f"),
+        ]
+        print(" | ".join(row) + (f"   CRASHED {len(crashes)}x: {crashes[0]}" if crashes else ""), flush=True)
+
+
+if __name__ == "__main__":
+    main()
