@@ -1,6 +1,7 @@
 """Accuracy of the engine on every shared log, as the median and the worst of perturbed runs.
 
     python benchmarks/bench_accuracy.py [--data ../shared/data] [--runs 5] [--workers 2] [--logs NAME ...]
+                                        [--set slam.KEY=VALUE ...]
 
 Each log with ground truth runs ``--runs`` times, the known initial heading
 perturbed by -2, -1, 0, 1, 2 × 1 mrad (a chaotic engine turns such a change into
@@ -28,6 +29,8 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from common.settings import parse_overrides
+
 LOGS = (
     "intel-semisynth.clf",
     "acapulco-semisynth.clf.gz",
@@ -42,6 +45,7 @@ CHILD = r"""
 import json, math, resource, sys, time
 import gtsam
 import numpy as np
+from common.settings import load_config
 from common.types import Odometry, Pose2, Scan
 from graphslam.metrics import absolute_trajectory_error, relative_motion_error
 from graphslam.readers import open_log
@@ -53,7 +57,7 @@ from occupancy.metrics import stray_returns
 
 log, gt_path, dtheta = sys.argv[1], sys.argv[2], float(sys.argv[3])
 wrong_m, wrong_rad = float(sys.argv[4]), float(sys.argv[5])
-config = MapConfig()
+config = load_config(MapConfig, overrides=json.loads(sys.argv[6]))
 slam = GraphSlam(config.slam, Pose2(0.0, 0.0, dtheta))
 reader = open_log(log)
 scans, first, last = [], None, None
@@ -69,7 +73,7 @@ try:
             last = item.stamp
     slam.finish()
 except Exception as exc:  # a crash is a result here, reported as such
-    crash = f"{type(exc).__name__}: {exc}"
+    crash = f"{type(exc).__name__}: " + (str(exc).strip().splitlines() or [""])[0]
 wall = time.perf_counter() - started
 out = {"wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -104,9 +108,9 @@ print(json.dumps(out))
 """
 
 
-def run_one(log: Path, dtheta: float) -> dict:
+def run_one(log: Path, dtheta: float, overrides: dict) -> dict:
     gt = Path(str(log).removesuffix(".gz").removesuffix(".clf") + ".gt.tum")
-    args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE)]
+    args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE), json.dumps(overrides)]
     done = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True)
     if done.returncode != 0:
         return {"crash": (done.stderr.strip().splitlines() or ["?"])[-1]}
@@ -124,11 +128,13 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--logs", nargs="*", default=list(LOGS), help="file names under --data")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], help="a MapConfig key, e.g. slam.frontend.max_range=15")
     args = parser.parse_args()
+    overrides = parse_overrides(args.overrides)
     offsets = [1e-3 * (k - (args.runs - 1) / 2) for k in range(args.runs)]
     jobs = [(name, d) for name in args.logs if (args.data / name).exists() for d in offsets]
     with ThreadPoolExecutor(args.workers) as pool:
-        results = list(pool.map(lambda job: run_one(args.data / job[0], job[1]), jobs))
+        results = list(pool.map(lambda job: run_one(args.data / job[0], job[1], overrides), jobs))
     by_log: dict[str, list[dict]] = {}
     for (name, _), result in zip(jobs, results):
         by_log.setdefault(name, []).append(result)
@@ -137,6 +143,8 @@ def main() -> None:
         s = _stats(runs, key)
         return "-" if s is None else f"{s[0]:{fmt}} / {s[1]:{fmt}}"
 
+    if args.overrides:
+        print("settings: " + " ".join(args.overrides))
     print(f"{len(offsets)} runs per log, initial heading offsets {', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; "
           "cells are median / worst")
     header = ("log", "ATE m", "RPE m", "RPE deg", "chi2/dof mean", "closures acc", "rej", "wrong", "wall s", "x real time", "stray")

@@ -4,12 +4,20 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import typer
 
-from common.settings import ConfigError, deep_merge, dump_config, load_config
+from common.settings import (
+    ConfigError,
+    deep_merge,
+    dump_config,
+    load_config,
+    parse_overrides,
+)
 from common.types import Pose2
 from graphslam.metrics import (
     MetricsError,
@@ -20,17 +28,45 @@ from graphslam.readers import LogError
 from graphslam.trajectory import TrajectoryError, read_tum
 from node.config import MapConfig
 
-app = typer.Typer(help="Swarm graph-SLAM: pose-graph maps from logs, simulated swarms and robots.", no_args_is_help=True, add_completion=False)
-eval_app = typer.Typer(help="Trajectory and map metrics.", no_args_is_help=True)
+if TYPE_CHECKING:
+    from node.live_view import LiveView
+
+# rich_markup_mode=None: help texts are plain, so units like [m] and "[x, y, theta]" are not read as markup
+app = typer.Typer(
+    help="Swarm graph-SLAM: pose-graph maps from logs, simulated swarms and robots.",
+    no_args_is_help=True, add_completion=False, rich_markup_mode=None,
+)
+eval_app = typer.Typer(help="Trajectory and map metrics.", no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(eval_app, name="eval")
 
 #: errors that are the user's input, reported in one line without a traceback
 USER_ERRORS = (LogError, ConfigError, TrajectoryError, MetricsError, ValueError, OSError)
 
+#: the help of every command's --serve
+SERVE_HELP = "serve a live web view on [HOST:]PORT (127.0.0.1 unless HOST is named): maps, poses, decisions, progress"
 
-def fail(message: str) -> None:
+
+@contextmanager
+def _serving(address: str | None, title: str) -> Iterator[LiveView | None]:
+    """The live view on ``address`` (None: no view) while the command runs; it says finished when the body is done."""
+    if address is None:
+        yield None
+        return
+    from node.live_view import LiveView, parse_address
+
+    view = LiveView(*parse_address(address), title=title).start()
+    typer.echo(f"live view: {view.url}", err=True)
+    try:
+        yield view
+        view.finish()
+    finally:
+        view.close()
+
+
+def fail(message: str, code: int = 2) -> None:
+    """One line on stderr and exit ``code`` (2: the user's input; 1: the run failed)."""
     typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code=2)
+    raise typer.Exit(code=code)
 
 
 @app.command("map")
@@ -44,7 +80,7 @@ def map_command(
     odom_topic: Optional[str] = typer.Option(None, help="bags: the Odometry topic, when there are several"),
     progress: bool = typer.Option(True, help="show a progress line"),
 ) -> None:
-    """Map one robot's recorded log: map.pgm/.yaml, map.png, trajectory.tum, summary.json."""
+    """Map one robot's recorded log: map.yaml + map.<n>.pgm, map.png, trajectory.tum, summary.json."""
     from node.offline import map_log
 
     try:
@@ -52,7 +88,10 @@ def map_command(
         if max_usable_range is not None:
             overrides["grid"] = {"max_usable_range": max_usable_range}
         if initial_pose is not None:
-            p = Pose2.parse(initial_pose)
+            try:
+                p = Pose2.parse(initial_pose)
+            except ValueError as exc:
+                raise ValueError(f"--initial-pose: {exc}") from None
             overrides["initial_pose"] = (p.x, p.y, p.theta)
         cfg = load_config(MapConfig, config, overrides)
         summary = map_log(log, out, cfg, progress=progress and sys.stderr.isatty())
@@ -103,20 +142,22 @@ def eval_traj(
     typer.echo(f"relative rotation     {math.degrees(rel.rotation_mean):.3f} deg ± {math.degrees(rel.rotation_std):.3f}")
 
 
-def _parse_set(items: list[str]) -> dict:
-    """``KEY.PATH=VALUE`` overrides (VALUE read as YAML) -> a nested mapping."""
-    import yaml
+@eval_app.command("map")
+def eval_map(
+    reference: Path = typer.Argument(..., help="true map, map_server YAML (free 254 inside, walls 0), e.g. a sim run's truth.yaml"),
+    estimate: Path = typer.Argument(..., help="estimated map, map_server YAML (a map.yaml or global_map.yaml)"),
+) -> None:
+    """Free-space coverage, free-cell precision and wall recall of a map against the true one."""
+    from occupancy.map_image import MapImage
+    from occupancy.metrics import score_map
 
-    merged: dict = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. faults.drop_probability=0.3")
-        nested: object = yaml.safe_load(value)
-        for part in reversed(key.strip().split(".")):
-            nested = {part: nested}
-        merged = deep_merge(merged, nested)  # type: ignore[arg-type]
-    return merged
+    try:
+        score = score_map(MapImage.load(estimate), MapImage.load(reference))
+    except USER_ERRORS as exc:
+        fail(str(exc))
+    typer.echo(f"coverage              {score.coverage:.3f}   (true free cells the map marks free, of {score.true_free_cells})")
+    typer.echo(f"free-cell precision   {score.free_precision:.3f}   (map free cells truly free, of {score.map_free_cells})")
+    typer.echo(f"wall recall           {score.wall_recall:.3f}   (true wall cells within a cell of a map wall, of {score.true_wall_cells})")
 
 
 @app.command("sim")
@@ -125,10 +166,12 @@ def sim_command(
     seeds: str = typer.Option("1", help="seeds, e.g. 1-10 or 1,4,7"),
     workers: int = typer.Option(1, min=1, help="parallel worker processes (runs are spread over them)"),
     out: Path = typer.Option(Path("out"), "--out", "-o", help="output directory"),
-    record: Optional[Path] = typer.Option(None, help="also write each run's sensor logs (CARMEN + ROS 2 bag) here"),
+    record: Optional[Path] = typer.Option(None, help="also record each run here: CARMEN logs and a ROS 2 bag (MCAP) for Foxglove / RViz, see docs/recordings.md"),
     odometry_only: bool = typer.Option(False, "--odometry-only", help="map at raw wheel-odometry poses instead of SLAM's"),
     set_: list[str] = typer.Option([], "--set", help="override a run-file key, e.g. faults.drop_probability=0.3"),
     progress: bool = typer.Option(True, help="show a progress bar"),
+    serve: Optional[str] = typer.Option(None, "--serve", metavar="[HOST:]PORT", help=SERVE_HELP + "; with --workers > 1 and several runs, progress only"),
+    animate: bool = typer.Option(False, "--animate", help="also write figures/animation.gif per run: the robots moving, their global maps growing"),
 ) -> None:
     """Simulate a swarm: maps, trajectories and protocol stats per robot, the thesis' tables, figures."""
     from rich.console import Console
@@ -144,9 +187,9 @@ def sim_command(
     from sim.tables import build_tables, markdown, write_tables
 
     try:
-        overrides = _parse_set(set_)
+        overrides = parse_overrides(set_)
         if odometry_only:
-            overrides.setdefault("swarm", {})["pose_source"] = "odometry"
+            overrides = deep_merge(overrides, {"swarm": {"pose_source": "odometry"}})
         jobs = [Job(s, seed, overrides) for s in scenarios for seed in parse_seeds(seeds)]
         steps = plan(jobs)
         done = [0] * len(jobs)
@@ -155,14 +198,16 @@ def sim_command(
             TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
             TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), disable=not show,
         )
-        with bar:
+        with bar, _serving(serve, f"graphslam sim {' '.join(scenarios)}") as view:
             task = bar.add_task(f"{len(jobs)} run(s)", total=sum(steps))
 
             def advance(i: int, n: int) -> None:
                 bar.advance(task, n - done[i])
                 done[i] = n
+                if view is not None:
+                    view.set_progress(sum(done), sum(steps))
 
-            measures = run_batch(jobs, out, workers, record, advance)
+            measures = run_batch(jobs, out, workers, record, advance, view=view, animate=animate)
         rows = build_tables(measures)
         write_tables(rows, out)
     except USER_ERRORS as exc:
@@ -175,16 +220,25 @@ def sim_command(
 @app.command("swarm")
 def swarm_command(
     logs: list[Path] = typer.Argument(..., help="one log per robot (CARMEN or bag), or one ROS 2 bag with /<robot>/scan and /<robot>/odom topics"),
-    initial_poses: Optional[Path] = typer.Option(None, help="YAML mapping robot name -> [x, y, theta] (default: all at 0,0,0)"),
+    initial_poses: Optional[Path] = typer.Option(
+        None, help="YAML mapping robot name -> [x, y, theta] (default: the recording's initial_poses.yaml, else all at 0,0,0)"
+    ),
     scenario: Optional[str] = typer.Option(None, help="scenario (name or YAML): its robots' initial poses, settings and arena for line of sight"),
     out: Path = typer.Option(Path("out/swarm"), "--out", "-o", help="output directory"),
     camera_range: float = typer.Option(1.0, help="robots meet when their pose estimates are this close [m]"),
+    progress: bool = typer.Option(True, help="show a progress line"),
+    serve: Optional[str] = typer.Option(None, "--serve", metavar="[HOST:]PORT", help=SERVE_HELP),
 ) -> None:
     """Replay a multi-robot recording through the swarm protocol; robots meet within camera range."""
     from sim.replay import ReplayError, replay
 
     try:
-        summary = replay(logs, out, initial_poses=initial_poses, scenario=scenario, camera_range=camera_range)
+        with _serving(serve, "graphslam swarm") as view:
+            summary = replay(
+                logs, out, initial_poses=initial_poses, scenario=scenario, camera_range=camera_range,
+                progress=progress and sys.stderr.isatty(), warn=lambda text: typer.echo(f"warning: {text}", err=True),
+                view=view,
+            )
     except (ReplayError, *USER_ERRORS) as exc:
         fail(str(exc))
     for name, robot in summary["robots"].items():
@@ -199,10 +253,11 @@ def robot_command(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="output directory (overrides output.directory)"),
     duration: Optional[float] = typer.Option(None, help="stop after this many seconds (default: until Ctrl-C / SIGTERM)"),
     no_camera: bool = typer.Option(False, "--no-camera", help="run without the camera: receive maps, never send"),
+    serve: Optional[str] = typer.Option(None, "--serve", metavar="[HOST:]PORT", help=SERVE_HELP + ", drivers, scan rate"),
 ) -> None:
     """Run one robot of the swarm: drivers, random walk, online SLAM, map exchange over Zenoh."""
     from hardware.robot_config import RobotConfig
-    from hardware.runtime import RobotRuntimeError, run_robot
+    from hardware.runtime import RobotFatalError, RobotRuntimeError, run_robot
 
     try:
         overrides: dict = {}
@@ -211,7 +266,10 @@ def robot_command(
         if no_camera:
             overrides["camera"] = {"mode": "never"}
         cfg = load_config(RobotConfig, config, overrides)
-        summary = run_robot(cfg, duration)
+        with _serving(serve, f"graphslam robot {cfg.robot.id}") as view:
+            summary = run_robot(cfg, duration, view=view)
+    except RobotFatalError as exc:  # the files hold the last good save; a supervisor restarts the robot
+        fail(f"robot stopped: {exc}", code=1)
     except (RobotRuntimeError, *USER_ERRORS) as exc:
         fail(str(exc))
     agent = summary["agent"]

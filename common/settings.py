@@ -7,11 +7,15 @@ defaults, then command-line overrides over that, and validated once.
 
 from __future__ import annotations
 
+import re
+import typing
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
 from pydantic import BaseModel, ValidationError
+from pydantic.fields import FieldInfo
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -44,6 +48,20 @@ def deep_merge(base: dict, overlay: dict) -> dict:
     return out
 
 
+def parse_overrides(items: list[str]) -> dict:
+    """``KEY.PATH=VALUE`` command-line overrides (VALUE read as YAML) -> a nested mapping."""
+    merged: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. faults.drop_probability=0.3")
+        nested: object = yaml.safe_load(value)
+        for part in reversed(key.strip().split(".")):
+            nested = {part: nested}
+        merged = deep_merge(merged, nested)  # type: ignore[arg-type]
+    return merged
+
+
 def validate(model: type[M], data: Any, where: str = "") -> M:
     """``model`` validated from ``data``; the first error as one line ``where: key.path: message``."""
     try:
@@ -54,7 +72,8 @@ def validate(model: type[M], data: Any, where: str = "") -> M:
         if first["loc"]:
             parts.append(".".join(str(p) for p in first["loc"]))
         more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-        raise ConfigError(": ".join([*parts, first["msg"]]) + more) from None
+        message = first["msg"].removeprefix("Value error, ")  # a validator's own words, without pydantic's tag
+        raise ConfigError(": ".join([*parts, message]) + more) from None
 
 
 def load_config(model: type[M], path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> M:
@@ -67,7 +86,43 @@ def load_config(model: type[M], path: str | Path | None = None, overrides: dict[
 
 
 def dump_config(config: BaseModel) -> str:
-    return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False, default_flow_style=None)
+    """``config`` as YAML that ``load_config`` reads back, every field under a ``# what [unit]; bounds`` comment."""
+    return "".join(_dump_fields(config, 0))
+
+
+_UNIT_IN_PARENTHESES = re.compile(r"\(((?:m|s|rad|Hz|deg|px|m/s|rad/s|%)(?:; [^)]*)?)\)")
+
+
+def _comment(field: FieldInfo, value: Any) -> str:
+    """The field's description with its unit as ``[unit]``, then its bounds or choices."""
+    text = _UNIT_IN_PARENTHESES.sub(r"[\1]", field.description or "")
+    if not text and isinstance(value, BaseModel):
+        doc = (type(value).__doc__ or "").strip().split("\n")[0].rstrip(".")
+        text = doc or f"section {type(value).__name__} of {type(value).__module__}"
+    bounds = [f"{symbol} {getattr(m, name)}" for m in field.metadata
+              for name, symbol in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="), ("min_length", "length >="))
+              if getattr(m, name, None) is not None]
+    choices = typing.get_args(field.annotation) if typing.get_origin(field.annotation) is typing.Literal else ()
+    if choices:
+        bounds.append("one of " + ", ".join(str(c) for c in choices))
+    return "; ".join(part for part in (text, ", ".join(bounds)) if part)
+
+
+def _dump_fields(model: BaseModel, depth: int) -> Iterator[str]:
+    indent = "  " * depth
+    for name, field in type(model).model_fields.items():
+        value = getattr(model, name)
+        comment = _comment(field, value)
+        if comment:
+            yield f"{indent}# {comment}\n"
+        if isinstance(value, BaseModel):
+            yield f"{indent}{name}:\n"
+            yield from _dump_fields(value, depth + 1)
+        else:
+            plain = model.model_dump(mode="json", include={name})[name]
+            text = yaml.safe_dump(plain, default_flow_style=True, width=10**6).strip()
+            text = text.removesuffix("\n...")  # a scalar's document end marker
+            yield f"{indent}{name}: {text}\n"
 
 
 def _one_line(exc: BaseException) -> str:

@@ -61,7 +61,10 @@ class Pose2:
         parts = [p for p in text.replace(" ", ",").split(",") if p]
         if len(parts) != 3:
             raise ValueError(f"expected X,Y,THETA, got {text!r}")
-        x, y, theta = (float(p) for p in parts)
+        try:
+            x, y, theta = (float(p) for p in parts)
+        except ValueError:
+            raise ValueError(f"expected X,Y,THETA as three numbers (metres, metres, radians), got {text!r}") from None
         return Pose2(x, y, theta)
 
 

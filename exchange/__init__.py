@@ -4,11 +4,14 @@
 without the optional ``eclipse-zenoh`` dependency.
 """
 
-from exchange.agent import AgentConfig, AgentStats, Decision, SourceStats, SwarmAgent
+from exchange.agent import AgentConfig, SwarmAgent
 from exchange.align import align, union_canvas
-from exchange.codec import DEFAULT_MAX_PIXELS, DecodeError, SequenceTracker, decode, encode
+from exchange.codec import DEFAULT_MAX_PIXELS, decode, encode
+from exchange.freshness import SequenceTracker, start_epoch
 from exchange.merge import merge, rmsd
-from exchange.messages import MapMessage, Message, PoseMessage
+from exchange.messages import DecodeError, MapMessage, Message, PoseMessage
+from exchange.signing import Ed25519Signing, HmacSigning, public_key_text
+from exchange.stats import AgentStats, Decision, Ignored, SourceStats
 from exchange.transport import BusEndpoint, InProcessBus, Transport
 
 __all__ = [
@@ -18,6 +21,9 @@ __all__ = [
     "BusEndpoint",
     "Decision",
     "DecodeError",
+    "Ed25519Signing",
+    "HmacSigning",
+    "Ignored",
     "InProcessBus",
     "MapMessage",
     "Message",
@@ -31,7 +37,9 @@ __all__ = [
     "decode",
     "encode",
     "merge",
+    "public_key_text",
     "rmsd",
+    "start_epoch",
     "union_canvas",
 ]
 

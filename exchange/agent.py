@@ -13,29 +13,40 @@ is exactly "compare with ``R``" (``gate_reference="received"``, thesis ch. 3);
 
 from __future__ import annotations
 
+import logging
 import math
-import secrets
 import threading
-from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from exchange.codec import (
-    DEFAULT_MAX_PIXELS,
-    DecodeError,
-    SequenceTracker,
-    decode,
-    encode,
-)
+from exchange.codec import DEFAULT_MAX_PIXELS, decode, encode
+from exchange.footprint import Footprint, geometry_refusal
+from exchange.freshness import SequenceTracker, start_epoch
 from exchange.merge import merge, rmsd
-from exchange.messages import MapMessage, PoseMessage
+from exchange.messages import DecodeError, MapMessage, PoseMessage
+from exchange.signing import Ed25519Signing, Signing, swarm_signing
+from exchange.stats import AgentStats, Decision, Ignored
 from exchange.transport import Transport
 from occupancy import MapImage
 
+log = logging.getLogger(__name__)
+
 #: Why a received map message was not considered (keys of ``AgentStats.ignored``).
-IGNORE_REASONS = ("own_id", "unknown_id", "no_pose", "too_far", "decode_error")
+IGNORE_REASONS = (
+    "own_id",
+    "unknown_id",
+    "too_many_sources",
+    "no_pose",
+    "no_own_pose",
+    "too_far",
+    "bad_geometry",
+    "merge_error",
+    "decode_error",
+)
+#: Refusals raised while decoding that are about the sender or the map's placement, not the bytes.
+_ADMISSION = ("unknown_id", "too_many_sources", "bad_geometry")
 
 
 class AgentConfig(BaseModel):
@@ -45,12 +56,29 @@ class AgentConfig(BaseModel):
 
     threshold: float = Field(8.0, ge=0.0, description="accept a message iff its RMSD to the reference is >= this (grey levels)")
     max_distance: float = Field(1.0, gt=0.0, description="ignore messages from robots farther than this (m)")
-    gate_reference: Literal["received", "last_accepted"] = "received"
+    gate_reference: Literal["received", "last_accepted"] = Field(
+        "received", description="RMSD reference from the third message on: R (received) or A (the thesis' ch. 2 variant)"
+    )
     swarm_ids: list[int] | None = Field(None, description="robot ids of the swarm; None accepts any id")
     map_update_interval: float = Field(2.0, gt=0.0, description="seconds between local-map re-rasterisations")
     swarm_id: str = Field("swarm", min_length=1, description="swarm name, in the key expressions and the header")
     key: str | None = Field(None, description="HMAC-SHA256 swarm key; None sends and accepts unsigned messages")
+    signing_key_file: str | None = Field(
+        None, description="this robot's Ed25519 private key (PEM file); with public_keys: per-robot signatures"
+    )
+    public_keys: dict[int, str] | None = Field(
+        None, description="every robot's Ed25519 public key (base64 of the 32 raw bytes) by robot id"
+    )
+    epoch_file: str | None = Field(
+        None, description="file keeping this robot's message epoch across restarts; None: the wall clock alone"
+    )
     max_pixels: int = Field(DEFAULT_MAX_PIXELS, gt=0, description="largest map image the decoder accepts")
+    world_bound: float = Field(200.0, gt=0.0, description="refuse maps reaching farther than this from the origin (m)")
+    max_canvas_cells: int = Field(
+        2**20, gt=0, description="refuse a map whose union canvas with the robot's maps has more cells"
+    )
+    max_sources: int = Field(64, gt=0, description="without swarm_ids: the most senders kept track of")
+    history: int = Field(1000, ge=0, description="the last decisions and ignored messages kept in the statistics")
     merge: Literal["thesis", "keep_occupied"] = Field(
         "thesis", description="keep_occupied: walls seen by one map only survive the merge (beyond the thesis)"
     )
@@ -62,84 +90,24 @@ class AgentConfig(BaseModel):
             raise ValueError("swarm_id must be at most 255 UTF-8 bytes without '/' or '*'")
         return value
 
+    @field_validator("key")
+    @classmethod
+    def _not_empty(cls, value: str | None) -> str | None:
+        if value is not None and not value:
+            raise ValueError("an empty key would leave the swarm deaf; omit protocol.key for unsigned messages")
+        return value
 
-@dataclass
-class SourceStats:
-    """Counts for the map messages from one source."""
+    @model_validator(mode="after")
+    def _one_signing_scheme(self) -> AgentConfig:
+        swarm_signing(self.key, self.signing_key_file, self.public_keys)  # ValueError: one line naming the problem
+        return self
 
-    received: int = 0
-    considered: int = 0
-    accepted: int = 0
-    rejected: int = 0
-    ignored: Counter[str] = field(default_factory=Counter)
-
-
-@dataclass(frozen=True)
-class Decision:
-    """One gate decision. ``stamp`` is the message's send time; ``rmsd`` is None for the first message."""
-
-    stamp: float
-    source: int
-    rmsd: float | None
-    accepted: bool
-    reason: str
-
-
-@dataclass
-class AgentStats:
-    """What the agent did with the messages it got (the numbers behind the thesis' Tables 4.1 and 5.1)."""
-
-    per_source: dict[int, SourceStats] = field(default_factory=dict)
-    ignored: Counter[str] = field(default_factory=Counter)
-    decode_errors: Counter[str] = field(default_factory=Counter)
-    decisions: list[Decision] = field(default_factory=list)
-    first_accepted_stamp: float | None = None
-    maps_sent: int = 0
-    poses_received: int = 0
-
-    def source(self, source_id: int) -> SourceStats:
-        return self.per_source.setdefault(source_id, SourceStats())
-
-    @property
-    def received(self) -> int:
-        return sum(s.received for s in self.per_source.values())
-
-    @property
-    def considered(self) -> int:
-        return sum(s.considered for s in self.per_source.values())
-
-    @property
-    def accepted(self) -> int:
-        return sum(s.accepted for s in self.per_source.values())
-
-    @property
-    def rejected(self) -> int:
-        return sum(s.rejected for s in self.per_source.values())
-
-    def to_dict(self) -> dict:
-        """A JSON-serialisable summary (source ids become string keys)."""
-        return {
-            "received": self.received,
-            "considered": self.considered,
-            "accepted": self.accepted,
-            "rejected": self.rejected,
-            "ignored": dict(self.ignored),
-            "decode_errors": dict(self.decode_errors),
-            "first_accepted_stamp": self.first_accepted_stamp,
-            "maps_sent": self.maps_sent,
-            "poses_received": self.poses_received,
-            "per_source": {
-                str(source): {
-                    "received": s.received,
-                    "considered": s.considered,
-                    "accepted": s.accepted,
-                    "rejected": s.rejected,
-                    "ignored": dict(s.ignored),
-                }
-                for source, s in sorted(self.per_source.items())
-            },
-            "decisions": [asdict(d) for d in self.decisions],
-        }
+    def signing(self, robot_id: int) -> Signing | None:
+        """The scheme robot ``robot_id`` signs and checks with; ``ValueError`` if its key is not the one listed."""
+        signing = swarm_signing(self.key, self.signing_key_file, self.public_keys)
+        if isinstance(signing, Ed25519Signing):
+            signing.check_identity(robot_id)
+        return signing
 
 
 @dataclass(frozen=True)
@@ -153,16 +121,23 @@ class SwarmAgent:
 
     Thread-safe: transports may call back from their own threads. Messages are
     encoded and published under the lock, so they leave in sequence order.
+    Received bytes are decoded outside the lock; the lock guards the state.
+    ``grid_resolution`` is the robot's own cell size (``grid.resolution``): maps
+    of another are refused.
     """
 
-    def __init__(self, robot_id: int, config: AgentConfig, transport: Transport) -> None:
+    def __init__(self, robot_id: int, config: AgentConfig, transport: Transport, grid_resolution: float = 0.05) -> None:
         self.robot_id = robot_id
         self.config = config
-        self.stats = AgentStats()
+        self.grid_resolution = grid_resolution
+        self.stats = AgentStats(history=config.history)
         self._transport = transport
         self._lock = threading.RLock()
+        self._receive_lock = threading.Lock()  # one map reception at a time, so a commit never loses another
         self._tracker = SequenceTracker()
-        self._session = secrets.randbits(64)
+        self._signing = config.signing(robot_id)
+        self._known_sources: set[int] = set()
+        self._session = start_epoch(config.epoch_file)
         self._map_seq = 0
         self._pose_seq = 0
         self._local: MapImage | None = None
@@ -193,12 +168,19 @@ class SwarmAgent:
 
     # --- what the robot tells its agent -----------------------------------
     def set_pose(self, stamp: float, x: float, y: float, theta: float) -> None:
-        """Record the robot's own pose estimate and share it on the pose topic."""
+        """Record the robot's own pose estimate and share it on the pose topic.
+
+        A non-finite pose (SLAM diverged) means the robot does not know where
+        it is: it shares nothing and ignores maps (``no_own_pose``) until it does.
+        """
         with self._lock:
+            if not all(math.isfinite(v) for v in (x, y, theta)):
+                self._own_position = None
+                return
             self._own_position = _Position(x, y)
             message = PoseMessage(self.robot_id, self._pose_seq, stamp, x, y, theta, self.config.swarm_id, self._session)
             self._pose_seq += 1
-            self._transport.publish_pose(encode(message, self.config.key), stamp)
+            self._transport.publish_pose(encode(message, self._signing), stamp)
 
     def local_map_due(self, stamp: float) -> bool:
         """Whether ``map_update_interval`` has passed since the last ``set_local_map``."""
@@ -207,9 +189,9 @@ class SwarmAgent:
     def set_local_map(self, stamp: float, local_map: MapImage | None) -> None:
         """Replace ``L`` (None: the robot's SLAM is down) and rebuild ``G``."""
         with self._lock:
+            self._global = self._global_of(self._received, local_map)  # first: a failing merge changes nothing
             self._local = local_map
             self._local_stamp = stamp
-            self._rebuild_global()
 
     def perceive(self, stamp: float) -> bool:
         """The robot sees another robot: publish ``G``. Returns whether a map was sent."""
@@ -219,7 +201,7 @@ class SwarmAgent:
             message = MapMessage(self.robot_id, self._map_seq, stamp, self._global, self.config.swarm_id, self._session)
             self._map_seq += 1
             self.stats.maps_sent += 1
-            self._transport.publish_map(encode(message, self.config.key), stamp)  # in seq order
+            self._transport.publish_map(encode(message, self._signing), stamp)  # in seq order
         return True
 
     @property
@@ -238,88 +220,136 @@ class SwarmAgent:
         self._transport.close()
 
     # --- what arrives -----------------------------------------------------
-    def _decode(self, data: bytes, expected: type[MapMessage] | type[PoseMessage]) -> MapMessage | PoseMessage | None:
-        try:
-            message = decode(
-                data,
-                key=self.config.key,
-                max_pixels=self.config.max_pixels,
-                swarm_id=self.config.swarm_id,
-                tracker=self._tracker,
-            )
-        except DecodeError as exc:
-            self.stats.decode_errors[exc.reason] += 1
-            return None
+    def _decode(self, data: bytes, sender: str | None, expected: type[MapMessage | PoseMessage]):
+        """Decode without the agent lock; a refusal is a ``DecodeError`` (also for the wrong topic)."""
+        message = decode(
+            data,
+            key=self._signing,
+            max_pixels=self.config.max_pixels,
+            swarm_id=self.config.swarm_id,
+            tracker=self._tracker,
+            sender=sender,
+            admit=self._admit,
+            admit_geometry=self._geometry_refusal if expected is MapMessage else None,
+        )
         if not isinstance(message, expected):
-            self.stats.decode_errors["wrong_topic"] += 1
-            return None
+            raise DecodeError("wrong_topic", type(message).__name__)
         return message
 
-    def _on_pose_bytes(self, data: bytes) -> None:
+    def _admit(self, source_id: int) -> str | None:
+        """Refuse a sender before any state about it exists: not listed, or one too many."""
+        if self.config.swarm_ids is not None:
+            return None if source_id in self.config.swarm_ids else "unknown_id"
+        if source_id not in self._known_sources:
+            if len(self._known_sources) >= self.config.max_sources:
+                return "too_many_sources"
+            self._known_sources.add(source_id)
+        return None
+
+    def _geometry_refusal(self, footprint: Footprint) -> str | None:
+        held = [Footprint.of(m) for m in (self._received, self._local) if m is not None]
+        c = self.config
+        return geometry_refusal(footprint, held, self.grid_resolution, c.world_bound, c.max_canvas_cells)
+
+    def _on_pose_bytes(self, data: bytes, sender: str | None = None) -> None:
+        try:
+            message = self._decode(data, sender, PoseMessage)
+        except DecodeError as exc:
+            with self._lock:
+                self.stats.decode_errors[exc.reason] += 1
+            return
+        if message.source_id == self.robot_id:
+            return
         with self._lock:
-            message = self._decode(data, PoseMessage)
-            if message is None or self._ignore_reason_for_id(message.source_id):
-                return
             self.stats.poses_received += 1
             self._peer_positions[message.source_id] = _Position(message.x, message.y)
 
-    def _on_map_bytes(self, data: bytes) -> None:
-        with self._lock:
-            message = self._decode(data, MapMessage)
-            if message is None:
-                self.stats.ignored["decode_error"] += 1
+    def _on_map_bytes(self, data: bytes, sender: str | None = None) -> None:
+        try:
+            message = self._decode(data, sender, MapMessage)
+        except DecodeError as exc:
+            with self._lock:
+                self._count_refusal(exc)
+            return
+        with self._receive_lock:
+            with self._lock:
+                source = self.stats.source(message.source_id)
+                source.received += 1
+                reason = self._ignore_reason(message)
+                if reason:
+                    self._count_ignored(message.stamp, message.source_id, reason)
+                    return
+                received, last_accepted, local = self._received, self._last_accepted, self._local
+            try:  # the new state first, without the lock; committed only whole
+                value, accepted, reason = self._decide(message.image, received, last_accepted)
+                new_received = new_global = None
+                if accepted:
+                    new_received = message.image if received is None else self._merge(received, message.image)
+                    new_global = self._global_of(new_received, local)
+            except Exception as exc:  # noqa: BLE001 (any failure, a bug within the limits, keeps the old state)
+                log.warning("map from robot %d not merged: %s: %s", message.source_id, type(exc).__name__, exc)
+                with self._lock:
+                    self._count_ignored(message.stamp, message.source_id, "merge_error")
                 return
-            source = self.stats.source(message.source_id)
-            source.received += 1
-            reason = self._ignore_reason_for_id(message.source_id) or self._ignore_reason_for_distance(message.source_id)
-            if reason:
-                source.ignored[reason] += 1
-                self.stats.ignored[reason] += 1
-                return
-            source.considered += 1
-            self._gate(message, source)
+            with self._lock:
+                self._commit(message, value, accepted, reason, new_received, new_global, local)
 
-    def _ignore_reason_for_id(self, source_id: int) -> str | None:
-        if source_id == self.robot_id:
+    def _count_refusal(self, exc: DecodeError) -> None:
+        if exc.reason in _ADMISSION and exc.source_id is not None:
+            if exc.reason == "bad_geometry":
+                self.stats.source(exc.source_id).received += 1
+            self._count_ignored(exc.stamp, exc.source_id, exc.reason)
+        else:
+            self.stats.decode_errors[exc.reason] += 1
+            self.stats.ignored["decode_error"] += 1
+
+    def _count_ignored(self, stamp: float, source_id: int, reason: str) -> None:
+        if source_id in self.stats.per_source:
+            self.stats.per_source[source_id].ignored[reason] += 1
+        self.stats.ignored[reason] += 1
+        self.stats.keep(self.stats.ignored_messages, Ignored(stamp, source_id, reason))
+
+    def _ignore_reason(self, message: MapMessage) -> str | None:
+        if message.source_id == self.robot_id:
             return "own_id"
-        if self.config.swarm_ids is not None and source_id not in self.config.swarm_ids:
-            return "unknown_id"
-        return None
-
-    def _ignore_reason_for_distance(self, source_id: int) -> str | None:
-        peer = self._peer_positions.get(source_id)
-        if peer is None or self._own_position is None:
+        if self._own_position is None:
+            return "no_own_pose"
+        peer = self._peer_positions.get(message.source_id)
+        if peer is None:
             return "no_pose"
         if math.hypot(peer.x - self._own_position.x, peer.y - self._own_position.y) > self.config.max_distance:
             return "too_far"
+        if self._geometry_refusal(Footprint.of(message.image)):  # again: L may have grown since the decode
+            return "bad_geometry"
         return None
 
-    def _gate(self, message: MapMessage, source: SourceStats) -> None:
-        if self._received is None:
-            value, accepted, reason = None, True, "first_message"
-        else:
-            reference = self._received if self.config.gate_reference == "received" else self._last_accepted
-            value = rmsd(message.image, reference)
-            accepted = value >= self.config.threshold
-            reason = "rmsd>=threshold" if accepted else "rmsd<threshold"
-        self.stats.decisions.append(Decision(message.stamp, message.source_id, value, accepted, reason))
+    def _decide(self, image: MapImage, received: MapImage | None, last_accepted: MapImage | None):
+        if received is None:
+            return None, True, "first_message"
+        value = rmsd(image, received if self.config.gate_reference == "received" else last_accepted)
+        accepted = value >= self.config.threshold
+        return value, accepted, "rmsd>=threshold" if accepted else "rmsd<threshold"
+
+    def _commit(self, message, value, accepted, reason, new_received, new_global, local) -> None:
+        self.stats.keep(self.stats.decisions, Decision(message.stamp, message.source_id, value, accepted, reason))
+        source = self.stats.per_source[message.source_id]
+        source.considered += 1
         if not accepted:
             source.rejected += 1
             return
         source.accepted += 1
         if self.stats.first_accepted_stamp is None:
             self.stats.first_accepted_stamp = message.stamp
-        self._received = message.image if self._received is None else self._merge(self._received, message.image)
+        self._received = new_received
         self._last_accepted = message.image
-        self._rebuild_global()
+        # L changed while merging: G from the new R and the current L
+        self._global = new_global if self._local is local else self._global_of(new_received, self._local)
 
     def _merge(self, a: MapImage, b: MapImage) -> MapImage:
         return merge(a, b, keep_occupied=self.config.merge == "keep_occupied")
 
-    def _rebuild_global(self) -> None:
-        if self._local is None:
-            self._global = self._received
-        elif self._received is None:
-            self._global = self._local
-        else:
-            self._global = self._merge(self._received, self._local)
+    def _global_of(self, received: MapImage | None, local: MapImage | None) -> MapImage | None:
+        """``G``: ``merge(R, L)``, or whichever of the two exists."""
+        if local is None or received is None:
+            return received if local is None else local
+        return self._merge(received, local)

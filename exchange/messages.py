@@ -1,4 +1,4 @@
-"""What robots say to each other: a map image or a pose, each tagged with its sender."""
+"""What robots say to each other: a map image or a pose, each tagged with its sender; and why one is refused."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ from occupancy import MapImage
 class MapMessage:
     """A robot's global map ``G`` as sent.
 
-    ``session`` is a random number the sender draws once per process start;
-    together with ``seq`` (counting up from 0 within the session) it lets a
-    receiver tell a replay from a restarted sender.
+    ``session`` is the sender's epoch, which grows across its restarts;
+    together with ``seq`` (counting up from 0 within the epoch) it orders a
+    sender's messages, so a receiver tells a replay from a restarted sender
+    (``exchange.freshness``).
     """
 
     source_id: int
@@ -39,3 +40,14 @@ class PoseMessage:
 
 
 Message = MapMessage | PoseMessage
+
+
+class DecodeError(ValueError):
+    """A message that must not be used; ``reason`` is a short machine-readable code."""
+
+    def __init__(self, reason: str, detail: str = "", source_id: int | None = None, stamp: float | None = None) -> None:
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+        self.detail = detail
+        self.source_id = source_id  # set when a known sender was refused (not for garbage)
+        self.stamp = stamp

@@ -15,7 +15,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
-BytesHandler = Callable[[bytes], None]
+#: ``handler(data)``, or ``handler(data, sender)`` where the transport knows who sent it (the robot id
+#: chunk of a Zenoh key expression); the in-process bus, a trusted medium, passes no sender.
+BytesHandler = Callable[..., None]
 Kind = Literal["map", "pose"]
 
 

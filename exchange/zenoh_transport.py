@@ -4,7 +4,8 @@ Robot ``r`` of swarm ``s`` publishes on ``graphslam/<s>/<r>/map`` and
 ``graphslam/<s>/<r>/pose`` and subscribes to ``graphslam/<s>/*/map`` and
 ``graphslam/<s>/*/pose``. Payloads are the codec's bytes; the subscriber only
 accepts samples from other sessions (``Locality.REMOTE``), so a robot never
-hears itself.
+hears itself. Handlers get the key expression's robot chunk as ``sender``,
+which the codec binds to the header's source id.
 """
 
 from __future__ import annotations
@@ -88,7 +89,8 @@ def _sample_handler(handler: BytesHandler):
 
     def on_sample(sample: zenoh.Sample) -> None:
         try:
-            handler(sample.payload.to_bytes())
+            chunks = str(sample.key_expr).split("/")
+            handler(sample.payload.to_bytes(), chunks[2] if len(chunks) == 4 else "")
         except Exception:  # a bug downstream must not kill the subscriber thread silently
             log.exception("handler failed on %s", sample.key_expr)
 

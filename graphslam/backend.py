@@ -30,10 +30,14 @@ class BackendConfig(BaseModel):
     odometry_sigma_theta: float = Field(0.01, gt=0, description="odometry rotation noise floor [rad]")
     odometry_sigma_theta_per_rad: float = Field(0.1, ge=0, description="odometry rotation noise per radian turned")
     odometry_sigma_theta_per_m: float = Field(0.05, ge=0, description="odometry rotation noise per metre travelled")
-    robust_kernel: Literal["cauchy", "huber"] = "cauchy"
+    robust_kernel: Literal["cauchy", "huber"] = Field("cauchy", description="M-estimator of the loop-closure factors")
     robust_kernel_width: float = Field(3.0, gt=0, description="M-estimator width, in whitened units")
-    relinearize_threshold: float = Field(0.01, gt=0)
-    relinearize_skip: int = Field(1, ge=1)
+    relinearize_threshold: float = Field(0.01, gt=0, description="iSAM2 relinearises a variable whose update exceeds this")
+    relinearize_skip: int = Field(1, ge=1, description="iSAM2 checks for relinearisation every n updates")
+    information_floor: float = Field(
+        1e-3, gt=0, description="least information of a scan-match or closure factor in any direction: keeps a "
+        "corridor's unconstrained axis solvable without claiming anything about it (σ ≈ 30 m)"
+    )
     loop_closure_iterations: int = Field(3, ge=1, description="extra iSAM2 updates after a loop closure")
     final_batch: bool = Field(True, description="offline runs: finish with a Levenberg-Marquardt batch optimisation")
 
@@ -57,22 +61,46 @@ def X(k: int) -> int:
     return gtsam.symbol("x", k)
 
 
+def sanitised(information: np.ndarray, floor: float) -> np.ndarray | None:
+    """``information`` made symmetric with every eigenvalue at least ``floor``; None if not finite.
+
+    A scan match along a featureless corridor has (almost) no information along its
+    axis; left at zero, a keyframe without odometry would make the system singular.
+    """
+    info = np.asarray(information, float)
+    if info.shape != (3, 3) or not np.all(np.isfinite(info)):
+        return None
+    values, vectors = np.linalg.eigh(0.5 * (info + info.T))
+    return (vectors * np.maximum(values, floor)) @ vectors.T
+
+
+class SolverError(RuntimeError):
+    """iSAM2 refused the graph even after every recovery (should not happen on a valid log)."""
+
+
 class PoseGraph:
-    """Keyframe pose graph. Factors are buffered until :meth:`update` hands them to iSAM2."""
+    """Keyframe pose graph. Factors are buffered until :meth:`update` hands them to iSAM2.
+
+    Invariant: every factor in ``_factors`` is in iSAM2, in that order; ``_pending``
+    holds those not handed over yet. When iSAM2 refuses a batch (an indeterminate
+    system), it is rebuilt from the kept factors without the batch's loop closures,
+    then, if need be, with weak priors holding the batch's new poses at their guesses;
+    each recovery and dropped factor is counted.
+    """
 
     def __init__(self, config: BackendConfig) -> None:
         self.config = config
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(config.relinearize_threshold)
-        params.relinearizeSkip = config.relinearize_skip
-        self._isam = gtsam.ISAM2(params)
-        self._graph = gtsam.NonlinearFactorGraph()  # every factor, for the batch pass
-        self._initial = gtsam.Values()  # every first guess, for the batch pass
-        self._new_factors = gtsam.NonlinearFactorGraph()
+        self._params = gtsam.ISAM2Params()
+        self._params.setRelinearizeThreshold(config.relinearize_threshold)
+        self._params.relinearizeSkip = config.relinearize_skip
+        self._isam = gtsam.ISAM2(self._params)
+        self._factors: list[tuple[str, object, Constraint | None]] = []  # every kept factor, for rebuilds and the batch pass
+        self._pending: list[tuple[str, object, Constraint | None]] = []
         self._new_values = gtsam.Values()
         self._estimate = gtsam.Values()
+        self._size = 0
         self.factor_counts: Counter[str] = Counter()
-        self.constraints: list[Constraint] = []
+        self.recoveries = 0
         base = config.robust_kernel_width
         self._robust = (
             gtsam.noiseModel.mEstimator.Cauchy.Create(base)
@@ -81,14 +109,19 @@ class PoseGraph:
         )
 
     def __len__(self) -> int:
-        return self._initial.size()
+        return self._size
+
+    @property
+    def constraints(self) -> list[Constraint]:
+        """Every between-factor of the graph as measured, in the order they were added."""
+        return [c for _, _, c in self._factors + self._pending if c is not None]
 
     def add_pose(self, k: int, guess: Pose2, prior: bool = False) -> None:
         self._new_values.insert(X(k), to_gtsam(guess))
-        self._initial.insert(X(k), to_gtsam(guess))
+        self._size += 1
         if prior:
             noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(self.config.prior_sigmas, float))
-            self._add(gtsam.PriorFactorPose2(X(k), to_gtsam(guess), noise), "prior")
+            self._add("prior", gtsam.PriorFactorPose2(X(k), to_gtsam(guess), noise))
 
     def odometry_noise(self, motion: Pose2) -> gtsam.noiseModel.Base:
         """Motion-proportional diagonal noise for a wheel-odometry increment."""
@@ -102,50 +135,94 @@ class PoseGraph:
         noise = self.odometry_noise(motion)
         self._add_between(Constraint("odometry", i, j, motion, np.linalg.inv(noise.covariance())), noise)
 
-    def add_scan_match(self, i: int, j: int, motion: Pose2, information: np.ndarray) -> None:
-        self._add_between(Constraint("scan_match", i, j, motion, information), gtsam.noiseModel.Gaussian.Information(information))
+    def add_scan_match(self, i: int, j: int, motion: Pose2, information: np.ndarray) -> bool:
+        """A scan-match factor; False (and counted) when its information is not finite."""
+        info = sanitised(information, self.config.information_floor)
+        if info is None:
+            self.factor_counts["refused_scan_match"] += 1
+            return False
+        self._add_between(Constraint("scan_match", i, j, motion, info), gtsam.noiseModel.Gaussian.Information(info))
+        return True
 
-    def add_loop_closure(self, i: int, j: int, motion: Pose2, information: np.ndarray, robust: bool = True) -> None:
-        """A loop closure; ``robust=False`` only for closures verified beyond one registration."""
-        noise = gtsam.noiseModel.Gaussian.Information(information)
-        if robust:
-            noise = gtsam.noiseModel.Robust.Create(self._robust, noise)
-        self._add_between(Constraint("loop_closure", i, j, motion, information), noise)
+    def add_loop_closure(self, i: int, j: int, motion: Pose2, information: np.ndarray) -> bool:
+        """A loop closure, always behind the robust kernel; False (and counted) when its information is not finite."""
+        info = sanitised(information, self.config.information_floor)
+        if info is None:
+            self.factor_counts["refused_loop_closure"] += 1
+            return False
+        noise = gtsam.noiseModel.Robust.Create(self._robust, gtsam.noiseModel.Gaussian.Information(info))
+        self._add_between(Constraint("loop_closure", i, j, motion, info), noise)
+        return True
 
     def _add_between(self, constraint: Constraint, noise: gtsam.noiseModel.Base) -> None:
-        self.constraints.append(constraint)
         c = constraint
-        self._add(gtsam.BetweenFactorPose2(X(c.i), X(c.j), to_gtsam(c.motion), noise), c.kind)
+        self._add(c.kind, gtsam.BetweenFactorPose2(X(c.i), X(c.j), to_gtsam(c.motion), noise), c)
 
-    def _add(self, factor, kind: str) -> None:
-        self._new_factors.add(factor)
-        self._graph.add(factor)
+    def _add(self, kind: str, factor, constraint: Constraint | None = None) -> None:
+        self._pending.append((kind, factor, constraint))
         self.factor_counts[kind] += 1
 
     def update(self, iterations: int = 1) -> None:
         """Hand only the new factors and values to iSAM2 (plus ``iterations - 1`` extra passes)."""
-        if self._new_factors.size() == 0 and self._new_values.size() == 0:
+        if not self._pending and self._new_values.size() == 0:
             return
-        self._isam.update(self._new_factors, self._new_values)
-        for _ in range(iterations - 1):
-            self._isam.update()
-        self._new_factors = gtsam.NonlinearFactorGraph()
+        try:
+            self._isam.update(_graph(self._pending), self._new_values)
+            for _ in range(iterations - 1):
+                self._isam.update()
+            self._factors += self._pending
+        except RuntimeError:  # GTSAM's IndeterminantLinearSystemException
+            self._recover()
+        self._pending = []
         self._new_values = gtsam.Values()
         self._estimate = self._isam.calculateEstimate()
+
+    def _recover(self) -> None:
+        self.recoveries += 1
+        values = gtsam.Values(self._estimate)
+        values.insert(self._new_values)
+        kept = [f for f in self._pending if f[0] != "loop_closure"]
+        weak = gtsam.noiseModel.Diagonal.Sigmas(np.array([1.0, 1.0, 1.0]))
+        holds = [("hold", gtsam.PriorFactorPose2(key, self._new_values.atPose2(key), weak), None) for key in self._new_values.keys()]
+        for batch in (kept, kept + holds):
+            isam = gtsam.ISAM2(self._params)
+            try:
+                isam.update(_graph(self._factors + batch), values)
+            except RuntimeError:
+                continue
+            kept_ids = {id(f) for f in batch}
+            for kind, _, _ in (f for f in self._pending if id(f) not in kept_ids):
+                self.factor_counts[kind] -= 1
+                self.factor_counts[f"dropped_{kind}"] += 1
+            self._isam, self._factors = isam, self._factors + batch
+            return
+        raise SolverError(f"iSAM2 refused the graph at {self._size} keyframes even without the new factors")
 
     def optimise_batch(self) -> None:
         """Levenberg-Marquardt over the whole graph from the iSAM2 estimate."""
         self.update()
-        if self._graph.size() == 0:
+        if not self._factors:
             return
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(100)
-        self._estimate = gtsam.LevenbergMarquardtOptimizer(self._graph, self._estimate, params).optimize()
+        self._estimate = gtsam.LevenbergMarquardtOptimizer(_graph(self._factors), self._estimate, params).optimize()
 
     def pose_array(self) -> np.ndarray:
         """Every keyframe's current estimate as rows ``x, y, theta``, in keyframe order."""
         self.update()
         return gtsam.utilities.extractPose2(self._estimate)
 
+    def marginal_covariance(self, k: int) -> np.ndarray:
+        """Keyframe ``k``'s 3×3 marginal covariance (body frame: x, y, theta), from iSAM2."""
+        self.update()
+        return np.asarray(self._isam.marginalCovariance(X(k)))
+
     def poses(self) -> list[Pose2]:
         return [Pose2(*row) for row in self.pose_array().tolist()]
+
+
+def _graph(factors) -> gtsam.NonlinearFactorGraph:
+    graph = gtsam.NonlinearFactorGraph()
+    for _, factor, _ in factors:
+        graph.add(factor)
+    return graph

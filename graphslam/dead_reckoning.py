@@ -70,6 +70,10 @@ class DeadReckoning:
     def keyframe_poses(self) -> list[Pose2]:
         return list(self._kf_poses)
 
+    def pose_covariance(self) -> None:
+        """Raw odometry has no estimate of its own uncertainty."""
+        return None
+
     def trajectory(self) -> list[tuple[float, Pose2]]:
         return list(self._trajectory)
 

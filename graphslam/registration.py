@@ -4,6 +4,10 @@ KISS-ICP works on 3-D points; planar scans are lifted to z = 0 and the 4×4 resu
 projected back onto SE(2). Fitness (inlier fraction) and the information matrix of
 the alignment are computed here, on a k-d tree of the map's points, because
 KISS-ICP's Python API returns only the pose.
+
+The bindings used are KISS-ICP's private ``kiss_icp.pybind`` ones (the public
+pipeline is 3-D and deskews); pyproject pins the versions that expose them and
+``tests/test_kiss_icp_api.py`` fails by name when they change.
 """
 
 from __future__ import annotations
@@ -25,17 +29,21 @@ class RegistrationConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     voxel_size: float = Field(0.1, gt=0, description="voxel edge of the local map [m]")
-    max_points_per_voxel: int = Field(10, ge=1)
+    max_points_per_voxel: int = Field(10, ge=1, description="points kept per voxel of the local map")
     scan_voxel_size: float = Field(0.05, ge=0, description="down-sampling of the query scan [m]; 0 = off")
-    max_iterations: int = Field(100, ge=1)
-    convergence: float = Field(1e-4, gt=0)
+    max_iterations: int = Field(100, ge=1, description="ICP iterations at most")
+    convergence: float = Field(1e-4, gt=0, description="ICP stops when an update moves the pose less than this")
     correspondence_distance: float = Field(0.5, gt=0, description="max point-to-point distance during ICP [m]")
     kernel: float = Field(0.1, gt=0, description="Geman-McClure kernel scale of KISS-ICP's ICP [m]")
     inlier_distance: float = Field(0.1, gt=0, description="distance under which a point counts as an inlier [m]")
     min_fitness: float = Field(0.45, ge=0, le=1, description="inlier fraction below which a registration fails")
     min_points: int = Field(20, ge=3, description="fewer usable points than this: registration fails")
-    sigma_floor: float = Field(0.02, gt=0, description="minimum point residual standard deviation [m]")
-    covariance_scale: float = Field(3.0, gt=0, description="inflation of the ICP covariance (ICP is overconfident)")
+    sigma_floor: float = Field(0.01, gt=0, description="minimum point-to-line residual standard deviation [m]")
+    normal_neighbours: int = Field(6, ge=3, description="map points whose spread gives a wall's normal")
+    effective_points: float = Field(
+        8.0, gt=0, description="independent points a match is worth: residuals of one scan are correlated, so the "
+        "information does not grow with the point count (calibrated: chi2/dof of matches against ground truth)"
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,25 +165,46 @@ class Registrar:
     def evaluate(self, points: np.ndarray, target: PointMap, pose: Pose2) -> tuple[float, np.ndarray]:
         """Inlier fraction and information matrix of ``points`` placed at ``pose``.
 
-        The information is the point-to-point Gauss-Newton Hessian in the scan frame,
-        ``Σ Jᵢᵀ Jᵢ / σ²`` with ``Jᵢ = [I₂ | perp(pᵢ)]``, σ the inlier residual RMS
-        (floored), divided by ``covariance_scale``.
+        Point-to-line: each inlier's residual is its distance to the wall through its
+        map neighbours, along that wall's normal ``nᵢ``, so its Jacobian
+        ``Jᵢ = nᵢᵀ [I₂ | perp(pᵢ)]`` carries no information along the wall and a
+        corridor leaves its axis unconstrained. The information is the mean
+        ``JᵢᵀJᵢ`` times ``effective_points``, over σ² (the residuals' RMS, floored),
+        in the scan frame.
         """
         cfg = self.config
-        dist, _ = target.tree().query(pose.transform_points(points), distance_upper_bound=cfg.inlier_distance)
+        world = pose.transform_points(points)
+        dist, _ = target.tree().query(world, distance_upper_bound=cfg.inlier_distance)
         inlier = np.isfinite(dist)
         fitness = float(inlier.mean()) if len(points) else 0.0
-        p = points[inlier]
+        normals, residuals, ok = self._normals(target, world[inlier])
+        p = points[inlier][ok]
         if len(p) < 3:
             return fitness, np.zeros((3, 3))
-        sigma = max(cfg.sigma_floor, float(np.sqrt(np.mean(dist[inlier] ** 2))))
-        px, py = p[:, 0], p[:, 1]
-        n = float(len(p))
-        h = np.array(
-            [
-                [n, 0.0, -py.sum()],
-                [0.0, n, px.sum()],
-                [-py.sum(), px.sum(), float(np.sum(px * px + py * py))],
-            ]
-        )
-        return fitness, h / (sigma * sigma * cfg.covariance_scale)
+        c, si = math.cos(pose.theta), math.sin(pose.theta)
+        n = normals[ok] @ np.array([[c, -si], [si, c]])  # the normals in the scan frame
+        jac = np.column_stack((n, n[:, 1] * p[:, 0] - n[:, 0] * p[:, 1]))  # nᵀ [I | perp(p)]
+        sigma = max(cfg.sigma_floor, float(np.sqrt(np.mean(residuals[ok] ** 2))))
+        information = jac.T @ jac / len(p) * min(cfg.effective_points, len(p)) / sigma**2
+        return fitness, information
+
+    def _normals(self, target: PointMap, world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit wall normals at ``world`` points from their map neighbours, the point-to-line
+        residuals, and which points have a line-like neighbourhood."""
+        k = self.config.normal_neighbours
+        tree = target.tree()
+        if len(world) == 0 or tree.n < k:
+            return np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool)
+        _, idx = tree.query(world, k=k)
+        nb = tree.data[idx]  # (N, k, 2)
+        centre = nb.mean(axis=1)
+        d = nb - centre[:, None, :]
+        sxx, syy, sxy = (d[..., 0] ** 2).mean(axis=1), (d[..., 1] ** 2).mean(axis=1), (d[..., 0] * d[..., 1]).mean(axis=1)
+        # closed-form eigen-decomposition of each 2×2 scatter matrix: the normal is the minor axis
+        half_gap = np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
+        minor, major = (sxx + syy) / 2 - half_gap, (sxx + syy) / 2 + half_gap
+        angle = 0.5 * np.arctan2(2 * sxy, sxx - syy) + np.pi / 2
+        normals = np.column_stack((np.cos(angle), np.sin(angle)))
+        residuals = np.einsum("ni,ni->n", world - centre, normals)
+        line_like = minor <= 0.25 * major
+        return normals, residuals, line_like

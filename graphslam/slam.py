@@ -22,9 +22,10 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from common.types import Odometry, Pose2, Scan
 from graphslam.backend import BackendConfig, Constraint, PoseGraph
+from graphslam.correlative import correlative_search
 from graphslam.loop_closure import LoopCloser, LoopClosureConfig
 from graphslam.odometry import OdometryBuffer
-from graphslam.registration import PointMap, Registrar, RegistrationConfig
+from graphslam.registration import Alignment, PointMap, Registrar, RegistrationConfig
 
 
 class FrontendConfig(BaseModel):
@@ -37,6 +38,13 @@ class FrontendConfig(BaseModel):
     local_map_rebuild_every: int = Field(10, ge=1, description="rebuild the local map from current estimates every n keyframes")
     max_correction: float = Field(0.5, gt=0, description="registration moving the odometry guess further is refused [m]")
     max_rotation_correction: float = Field(0.35, gt=0, description="same for rotation [rad]")
+    rescue_ambiguity: float = Field(
+        0.9, gt=0, le=1, description="a correlative rescue of a failed ICP must be at least this unambiguous"
+    )
+    reseed_after: int = Field(
+        3, ge=1, description="keyframes failing registration in a row: the map no longer covers the robot, so the "
+        "next one enters the local map at its odometry pose (before that, failed scans stay out)"
+    )
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
 
 
@@ -55,6 +63,7 @@ class Keyframe:
     scan: Scan
     points: np.ndarray  # N×2 registration points in the robot frame
     odometry: Pose2 | None  # wheel-odometry pose at the stamp, if any
+    in_local_map: bool = True  # False: its registration failed, its pose is odometry's guess
 
 
 class GraphSlam:
@@ -65,7 +74,7 @@ class GraphSlam:
         self._registrar = Registrar(fc.registration)
         self._local_map = PointMap(fc.registration, radius=max(fc.max_range, fc.local_map_travel) * 2)
         self._graph = PoseGraph(self.config.backend)
-        self._loops = LoopCloser(self.config.loop_closure, submap_radius=fc.max_range * 2)
+        self._loops = LoopCloser(self.config.loop_closure)
         self._odometry = OdometryBuffer()
         self.keyframes: list[Keyframe] = []
         self._kf = np.zeros((0, 3))  # keyframe estimates (x, y, theta), refreshed after each update
@@ -75,8 +84,10 @@ class GraphSlam:
         self._velocity = Pose2(0.0, 0.0, 0.0)  # last scan-to-scan motion, for the no-odometry guess
         self._last_stamp = -math.inf
         self._since_rebuild = 0
+        self._failures = 0  # keyframes in a row whose registration failed
         self.counts: Counter[str] = Counter()
         self.loop_closures: list[tuple[int, int]] = []
+        self._covariance: tuple[int, np.ndarray] | None = None  # (keyframe, its marginal), computed on demand
 
     # --- input --------------------------------------------------------------
     def add_odometry(self, odom: Odometry) -> None:
@@ -102,12 +113,8 @@ class GraphSlam:
             guess = anchor.compose(last.odometry.between(odom))
         else:
             guess = self._last_pose.compose(self._velocity)
-        alignment = self._registrar.align(points, self._local_map, guess)
-        correction = guess.between(alignment.pose)
-        accepted = alignment.ok and (
-            odom is None
-            or (math.hypot(correction.x, correction.y) <= fc.max_correction and abs(correction.theta) <= fc.max_rotation_correction)
-        )
+        alignment = self._register(points, guess, odom is not None)
+        accepted = alignment is not None
         if not accepted:
             self.counts["registration_fallbacks"] += 1
         pose = alignment.pose if accepted else guess
@@ -120,19 +127,54 @@ class GraphSlam:
             self._last_pose = pose
         return self.pose
 
+    def _register(self, points: np.ndarray, guess: Pose2, bounded: bool) -> Alignment | None:
+        """Scan-to-map ICP from ``guess``; when that fails (a fast turn, a jittering odometry) a
+        correlative search over the correction limits and ICP from its best pose. None when both fail.
+
+        ``bounded``: the guess is odometry's, and a result moving it by more than the
+        correction limits is a wrong match, not a correction.
+        """
+        fc = self.config.frontend
+
+        def plausible(alignment: Alignment) -> bool:
+            correction = guess.between(alignment.pose)
+            return alignment.ok and (
+                not bounded
+                or (math.hypot(correction.x, correction.y) <= fc.max_correction and abs(correction.theta) <= fc.max_rotation_correction)
+            )
+
+        first = self._registrar.align(points, self._local_map, guess)
+        if plausible(first):
+            return first
+        self.counts["registration_rescues_tried"] += 1
+        match = correlative_search(
+            points, self._local_map.points(), guess, fc.max_correction, fc.max_rotation_correction,
+            resolution=0.05, heading_step=math.radians(1.0), sigma=0.05, exclusion=(0.3, math.radians(5.0)),
+        )
+        if match is None or match.ambiguity > fc.rescue_ambiguity:
+            return None
+        rescued = self._registrar.align(points, self._local_map, match.pose)
+        if not plausible(rescued):
+            return None
+        self.counts["registration_rescues"] += 1
+        return rescued
+
     # --- keyframes ----------------------------------------------------------
     def _add_keyframe(self, scan, points, odom, pose, motion, information) -> None:
         k = len(self.keyframes)
-        kf = Keyframe(k, scan.stamp, scan, points, odom)
+        self._failures = 0 if information is not None else self._failures + 1
+        # a keyframe whose registration failed stays out of the local map, unless failures persist
+        # (then the map no longer covers the robot and must grow from the odometry pose)
+        in_map = information is not None or k == 0 or self._failures >= self.config.frontend.reseed_after
+        kf = Keyframe(k, scan.stamp, scan, points, odom, in_local_map=in_map)
         graph = self._graph
         graph.add_pose(k, pose, prior=(k == 0))
         if k > 0:
             prev = self.keyframes[-1]
             if odom is not None and prev.odometry is not None:
                 graph.add_odometry(k - 1, k, prev.odometry.between(odom))
-            if information is not None:
-                graph.add_scan_match(k - 1, k, motion, information)
-            elif odom is None or prev.odometry is None:
+            matched = information is not None and graph.add_scan_match(k - 1, k, motion, information)
+            if not matched and (odom is None or prev.odometry is None):
                 # neither odometry nor a match: keep the graph connected with a weak guess
                 graph.add_odometry(k - 1, k, motion)
                 self.counts["unconstrained_keyframes"] += 1
@@ -146,22 +188,25 @@ class GraphSlam:
         self._kf = graph.pose_array()
         self._scans.append((scan.stamp, k, Pose2(0.0, 0.0, 0.0)))
         self._last_pose = self._kf_pose(-1)
-        self._update_local_map(points, rebuild=closed)
+        self._update_local_map(kf, rebuild=closed)
 
     def _close_loops(self, k: int, points: np.ndarray) -> bool:
         lc = self.config.loop_closure
         if not lc.enabled or k % lc.check_every:
             return False
         kf_points = [kf.points for kf in self.keyframes]
-        closures = self._loops.close(k, points, np.asarray(self._travel), kf_points, self._kf)
+        covariance = self._graph.marginal_covariance(k)
+        closures = self._loops.close(k, points, np.asarray(self._travel), kf_points, self._kf, covariance)
         for c in closures:
             self._graph.add_loop_closure(
-                c.candidate, c.keyframe, self._kf_pose(c.candidate).between(c.alignment.pose), c.alignment.information, robust=not c.confirmed
+                c.candidate, c.keyframe, self._kf_pose(c.candidate).between(c.alignment.pose), c.alignment.information
             )
             self.loop_closures.append((c.candidate, c.keyframe))
         return bool(closures)
 
-    def _update_local_map(self, points: np.ndarray, rebuild: bool) -> None:
+    def _update_local_map(self, keyframe: Keyframe, rebuild: bool) -> None:
+        """Keyframes of the last ``local_map_travel`` metres at their current estimates; scans that
+        failed registration stay out (their poses are odometry's guesses)."""
         self._since_rebuild += 1
         if rebuild or self._since_rebuild >= self.config.frontend.local_map_rebuild_every:
             self._since_rebuild = 0
@@ -171,9 +216,10 @@ class GraphSlam:
             while start > 0 and travel[-1] - travel[start - 1] <= self.config.frontend.local_map_travel:
                 start -= 1
             for kf in self.keyframes[start:]:
-                self._local_map.add(self._kf_pose(kf.index).transform_points(kf.points))
-        else:
-            self._local_map.add(self._kf_pose(-1).transform_points(points))
+                if kf.in_local_map or self._local_map.empty():
+                    self._local_map.add(self._kf_pose(kf.index).transform_points(kf.points))
+        elif keyframe.in_local_map or self._local_map.empty():
+            self._local_map.add(self._kf_pose(-1).transform_points(keyframe.points))
 
     # --- output -------------------------------------------------------------
     def _kf_pose(self, k: int) -> Pose2:
@@ -189,6 +235,16 @@ class GraphSlam:
 
     def keyframe_poses(self) -> list[Pose2]:
         return [Pose2(*row) for row in self._kf.tolist()]
+
+    def pose_covariance(self) -> np.ndarray | None:
+        """The newest keyframe's marginal covariance (x, y, theta in its own frame), once per keyframe;
+        None before the first keyframe."""
+        if not self.keyframes:
+            return None
+        k = len(self.keyframes) - 1
+        if self._covariance is None or self._covariance[0] != k:
+            self._covariance = (k, self._graph.marginal_covariance(k))
+        return self._covariance[1]
 
     def trajectory(self) -> list[tuple[float, Pose2]]:
         """Every scan's pose, from the current keyframe estimates."""
@@ -216,8 +272,16 @@ class GraphSlam:
             "scans_out_of_order": self.counts["scans_out_of_order"],
             "keyframes": len(self.keyframes),
             "registration_fallbacks": self.counts["registration_fallbacks"],
+            "registration_rescues": self.counts["registration_rescues"],
+            "registration_rescues_tried": self.counts["registration_rescues_tried"],
             "unconstrained_keyframes": self.counts["unconstrained_keyframes"],
+            "solver_recoveries": self._graph.recoveries,
             "factors": self.factor_counts,
-            "loop_closures": {"accepted": self._loops.accepted, "rejected": self._loops.rejected},
+            "loop_closures": {
+                "accepted": self._loops.accepted,
+                "rejected": self._loops.rejected,
+                "ambiguous": self._loops.ambiguous,
+                "unconfirmed": self._loops.unconfirmed,
+            },
             "odometry_samples_dropped": self._odometry.dropped,
         }

@@ -106,6 +106,7 @@ class RobotConfig(NodeConfig):
         ids = self.protocol.swarm_ids
         if ids is not None and self.robot.id not in ids:
             raise ValueError(f"robot.id {self.robot.id} is not in protocol.swarm_ids {ids}")
+        self.protocol.signing(self.robot.id)  # Ed25519: this robot's private key must be the one listed for it
         if self.camera.mode == "oakd" and self.camera.oakd:  # depthai is imported only to check real settings
             from hardware.oakd import OakdConfig
 

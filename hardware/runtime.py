@@ -13,12 +13,18 @@ trajectory and the statistics to the output directory periodically and on stop
 
 A dead driver never ends the run: the map built so far is kept and still
 shared, received maps are still merged and relayed, and the motors stay stopped
-while the lidar is down. Stamps are ``time.monotonic()`` seconds, the drivers'
-clock (a Raspberry Pi has no RTC, its wall clock jumps when NTP syncs).
+while the lidar is down. Nor does a failed periodic save (disk full, read-only):
+it is logged and counted, the maps stay in memory, the next period retries.
+A fatal error (an exception escaping the main loop, a failed final save) ends
+the process non-zero within seconds (``run_robot``, ``hardware.fatal``).
+Stamps are ``time.monotonic()`` seconds, the drivers' clock (a Raspberry Pi
+has no RTC, its wall clock jumps when NTP syncs).
 
 The settings are ``hardware.robot_config``'s, the wheel commands ``hardware.driving``'s,
 the RVR sessions' odometry is stitched by ``hardware.odometry_stitch``, the status
-line is ``hardware.status``'s and the files are ``node.outputs``'.
+line is ``hardware.status``'s and the files are ``node.outputs``'. With ``--serve`` the
+main loop also feeds the live view (``node.live_state.RunFeed``: one flag test a pass
+unless a page is watching).
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, TextIO
@@ -40,12 +46,15 @@ import numpy as np
 from common.types import Odometry, Pose2, Scan
 from exchange.transport import Transport
 from hardware.driving import ExternalCommands, LidarRandomWalk
+from hardware.fatal import FATAL_EXIT_S, RobotFatalError, arm_exit_watchdog, best_effort
 from hardware.odometry_stitch import OdometryStitcher
 from hardware.robot_config import RobotConfig
 from hardware.rvr import RvrError, SpheroRvr
 from hardware.status import ScanRate, Status, format_status
 from hardware.supervision import DeviceLink, detection_stream
 from hardware.ydlidar import YdlidarError, YdlidarX4
+from node.live_state import RunFeed
+from node.live_view import LiveView
 from node.outputs import write_robot
 from node.swarm_node import SwarmNode
 
@@ -59,8 +68,8 @@ class RobotRuntimeError(Exception):
 class RobotRuntime:
     """The drivers, the swarm node and the behaviour of one robot; ``run()`` until stopped."""
 
-    def __init__(self, config: RobotConfig, transport: Transport | None = None) -> None:
-        """``transport`` defaults to a Zenoh session built from ``config.zenoh``."""
+    def __init__(self, config: RobotConfig, transport: Transport | None = None, view: LiveView | None = None) -> None:
+        """``transport`` defaults to a Zenoh session built from ``config.zenoh``; ``view`` shows the robot live."""
         self.config = config
         self.stop_event = threading.Event()
         rc = config.robot
@@ -98,11 +107,14 @@ class RobotRuntime:
         self.started = time.monotonic()
         self.scan_rate = ScanRate()
         self.counts = {"scans": 0, "scans_dropped_by_slam": 0, "odometry": 0, "detections": 0, "sightings": 0,
-                       "maps_published": 0, "drive_errors": 0, "saves": 0}
+                       "maps_published": 0, "drive_errors": 0, "saves": 0, "save_failures": 0}
+        self.shutdown_errors: list[str] = []  # what failed while shutting down (the final save, ...)
         self._last_drive: float | None = None
         self._motors_stopped = True
         self._last_pose_publish = -math.inf
         self._next_stub_sighting = -math.inf
+        self.live = None if view is None else RunFeed(view, f"robot {rc.id}", [f"robot {rc.id}"], [self.node],
+                                                      extra=self._live_extra, unit="scans")
 
     # --- construction helpers -------------------------------------------------
     def _zenoh_transport(self):
@@ -131,12 +143,20 @@ class RobotRuntime:
         return OakdDetector(OakdConfig.model_validate(self.config.camera.oakd))
 
     # --- the loop -------------------------------------------------------------------
-    def run(self, duration_s: float | None = None, status_stream: TextIO | None = None) -> dict:
-        """Run until ``stop_event`` (or ``duration_s``); returns the final statistics."""
+    def run(self, duration_s: float | None = None, status_stream: TextIO | None = None,
+            on_fatal: Callable[[BaseException], object] | None = None) -> dict:
+        """Run until ``stop_event`` (or ``duration_s``); returns the final statistics.
+
+        An exception escaping the loop is fatal: it is logged, ``on_fatal(exc)`` is called (``run_robot``
+        arms the exit watchdog), the shutdown saves what it can and closes the transport, and it propagates.
+        """
         status_stream = status_stream if status_stream is not None else sys.stderr
         tty = status_stream.isatty()
         oc = self.config.output
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # the robot still maps and shares; every save retries
+            log.warning("cannot create the output directory: %s (saves are retried every %g s)", exc, oc.save_interval_s)
         for link in self.links.values():
             link.start()
         if self.external is not None:
@@ -146,6 +166,7 @@ class RobotRuntime:
         next_save = time.monotonic() + oc.save_interval_s
         next_status = time.monotonic()
         status_period = 0.5 if tty else oc.status_interval_s
+        fatal = False
         try:
             while not self.stop_event.is_set():
                 now = time.monotonic()
@@ -154,17 +175,23 @@ class RobotRuntime:
                 self.step(timeout_s=0.05)
                 now = time.monotonic()
                 if now >= next_save:
-                    self.save()
+                    self._periodic_save()
                     next_save = now + oc.save_interval_s
                 if now >= next_status:
                     line = format_status(self.status())
                     status_stream.write(f"\r\x1b[2K{line}" if tty else f"{line}\n")
                     status_stream.flush()
                     next_status = now + status_period
+        except BaseException as exc:
+            fatal = True
+            log.critical("fatal error, shutting down: %r", exc, exc_info=True)
+            if on_fatal is not None:
+                on_fatal(exc)
+            raise
         finally:
             if tty:
                 status_stream.write("\n")
-            summary = self.shutdown()
+            summary = self.shutdown(fatal)
         return summary
 
     def step(self, timeout_s: float) -> None:
@@ -188,6 +215,8 @@ class RobotRuntime:
             self.counts["sightings"] += 1
             if self.node.perceive(now):
                 self.counts["maps_published"] += 1
+        if self.live is not None:
+            self.live.update(self.counts["scans"], now - self.started)
 
     def _robot_in_view(self, now: float) -> bool:
         """The detector fired since the last pass (camera mode ``always``: every ``detect_interval_s``)."""
@@ -264,6 +293,11 @@ class RobotRuntime:
             {name: link.up for name, link in self.links.items()},
         )
 
+    def _live_extra(self) -> dict:
+        """What the live view shows beyond the node: each driver up or down, the scan rate."""
+        status = self.status()
+        return {"devices": status.devices, "scan_rate_hz": round(status.scan_rate_hz, 2)}
+
     def statistics(self) -> dict:
         devices: dict[str, Any] = {name: link.summary() for name, link in self.links.items()}
         devices["lidar"]["driver"] = asdict(self.lidar.stats)
@@ -285,39 +319,74 @@ class RobotRuntime:
         }
 
     def save(self) -> dict:
-        """Write the maps, the trajectory and the statistics (``node.outputs.write_robot``); returns the statistics."""
+        """Write the maps, the trajectory and the statistics (``node.outputs.write_robot``); returns the statistics.
+
+        ``OSError`` when the file system fails (counted in ``save_failures``; ``saves`` counts attempts)."""
         self.counts["saves"] += 1
         stats = self.statistics()
         node = self.node
-        write_robot(self.out_dir, node.local_map, node.global_map, node.trajectory(), stats)
+        try:
+            write_robot(self.out_dir, node.local_map, node.global_map, node.trajectory(), stats)
+        except OSError:
+            self.counts["save_failures"] += 1
+            raise
         return stats
 
-    def shutdown(self) -> dict:
-        """Stop the motors, close the drivers, optimise, write everything, close the agent."""
+    def _periodic_save(self) -> None:
+        """``save()``, where a failing file system (full, read-only) is not fatal: the maps stay in memory."""
+        try:
+            self.save()
+        except OSError as exc:
+            log.warning("cannot save to %s: %s (%d failed saves; the maps stay in memory, the next save is in %g s)",
+                        self.out_dir, exc, self.counts["save_failures"], self.config.output.save_interval_s)
+
+    def shutdown(self, fatal: bool = False) -> dict:
+        """Stop the motors, close the drivers, optimise, write everything, close the agent; never raises.
+
+        Each step is best effort (failures in ``shutdown_errors``) and the transport is closed whatever
+        failed before, so that no Zenoh thread keeps the process alive. After a fatal error the final
+        optimisation is skipped (the fault may lie there, and it takes time): the maps as they are are saved.
+        """
         self.stop_event.set()
         self._motors_stopped = False
-        self._stop_motors()
-        self.lidar.close()
-        self.rvr.close()
-        if self.detector is not None:
-            self.detector.close()
+        failed = self.shutdown_errors
+        best_effort("stopping the motors", self._stop_motors, failed)
+        for name, device in (("lidar", self.lidar), ("rvr", self.rvr), ("camera", self.detector)):
+            if device is not None:
+                best_effort(f"closing the {name}", device.close, failed)
         for link in self.links.values():
-            link.join(timeout=3.0)
-        self.node.finish(time.monotonic())
-        stats = self.save()
-        self.node.close()
-        return stats
+            link.join(timeout=0.5 if fatal else 3.0)
+        if not fatal:
+            best_effort("the final optimisation", lambda: self.node.finish(time.monotonic()), failed)
+        best_effort(f"the final save to {self.out_dir}", self.save, failed)
+        best_effort("closing the transport", self.node.close, failed)
+        if self.live is not None:
+            self.live.finish()
+        return self.statistics()
 
 
-def run_robot(config: RobotConfig, duration_s: float | None = None) -> dict:
-    """Build the runtime and run it; SIGTERM and Ctrl-C stop it cleanly. Returns the final statistics."""
-    runtime = RobotRuntime(config)
+def run_robot(
+    config: RobotConfig, duration_s: float | None = None, exit_after_s: float = FATAL_EXIT_S, view: LiveView | None = None
+) -> dict:
+    """Build the runtime and run it; SIGTERM and Ctrl-C stop it cleanly. Returns the final statistics.
+
+    A fatal error (an exception escaping the loop, a failed shutdown step such
+    as the final save) raises ``RobotFatalError`` with the exit watchdog armed:
+    the process ends with code 1 within ``exit_after_s`` even if something hangs.
+    """
+    runtime = RobotRuntime(config, view=view)
     restore: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             restore[sig] = signal.signal(sig, lambda *_: runtime.stop_event.set())
     try:
-        return runtime.run(duration_s)
+        summary = runtime.run(duration_s, on_fatal=lambda _: arm_exit_watchdog(exit_after_s, 1))
+    except Exception as exc:
+        raise RobotFatalError(f"{type(exc).__name__}{f': {exc}' if str(exc) else ''}") from exc
     finally:
         for sig, handler in restore.items():
             signal.signal(sig, handler)
+    if runtime.shutdown_errors:
+        arm_exit_watchdog(exit_after_s, 1)
+        raise RobotFatalError("; ".join(runtime.shutdown_errors))
+    return summary

@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from exchange import AgentConfig
 from graphslam.readers.carmen import FLASER_RANGE_MAX
+from graphslam.readers.limits import MAX_CHUNK_BYTES, MAX_LINE_BYTES
 from graphslam.slam import SlamConfig
 from occupancy.grid import GridConfig
 
@@ -52,9 +53,13 @@ class ReaderConfig(BaseModel):
 
     scan_topic: str | None = Field(None, description="bags: LaserScan topic (None = the only one)")
     odom_topic: str | None = Field(None, description="bags: Odometry topic (None = the only one, else tf)")
-    odom_frame: str = "odom"
-    base_frame: str = "base_link"
+    odom_frame: str = Field("odom", description="bags without an Odometry topic: tf parent frame of the odometry")
+    base_frame: str = Field("base_link", description="bags without an Odometry topic: tf frame of the robot body")
     flaser_range_max: float = Field(FLASER_RANGE_MAX, gt=0, description="CARMEN: readings at or above are 'no return' [m]")
+    max_line_bytes: int = Field(MAX_LINE_BYTES, ge=64, description="CARMEN: longer lines are skipped and counted")
+    max_chunk_bytes: int = Field(
+        MAX_CHUNK_BYTES, ge=1024, description="ROS 1 bags: chunks inflating past this are skipped and counted"
+    )
 
 
 class MapConfig(BaseModel):

@@ -1,6 +1,6 @@
 """`graphslam map`: one recorded log through the online engine, files out.
 
-Writes ``map.pgm``/``map.yaml`` (map_server), ``map.png`` (rendering with the
+Writes ``map.yaml`` + ``map.<n>.pgm`` (map_server), ``map.png`` (rendering with the
 trajectory), ``trajectory.tum`` (every scan's optimised pose, for evo) and
 ``summary.json`` (what was read, skipped, built, and how fast).
 """
@@ -8,17 +8,14 @@ trajectory), ``trajectory.tum`` (every scan's optimised pose, for evo) and
 from __future__ import annotations
 
 import time
-from contextlib import nullcontext
 from pathlib import Path
-
-from rich.console import Console
-from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from common.types import Odometry, Pose2, Scan
 from graphslam.readers import open_log
 from graphslam.slam import GraphSlam
 from node.config import MapConfig
 from node.outputs import MAP, TRAJECTORY, write_robot
+from node.status_line import StatusLine
 from occupancy.grid import rasterise
 
 
@@ -33,17 +30,13 @@ def map_log(log: str | Path, out_dir: str | Path, config: MapConfig, progress: b
         odom_frame=rc.odom_frame,
         base_frame=rc.base_frame,
         flaser_range_max=rc.flaser_range_max,
+        max_line_bytes=rc.max_line_bytes,
+        max_chunk_bytes=rc.max_chunk_bytes,
     )
     slam = GraphSlam(config.slam, initial_pose=Pose2(*config.initial_pose))
     scans: list[Scan] = []
     first_stamp = last_stamp = None
-    bar = (
-        Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=Console(stderr=True), transient=True)
-        if progress
-        else nullcontext()
-    )
-    with bar:
-        task = bar.add_task("reading", total=None) if progress else None
+    with StatusLine(progress) as status:
         for item in reader:
             if isinstance(item, Odometry):
                 slam.add_odometry(item)
@@ -54,13 +47,11 @@ def map_log(log: str | Path, out_dir: str | Path, config: MapConfig, progress: b
             first_stamp = item.stamp if first_stamp is None else first_stamp
             last_stamp = item.stamp
             if progress and len(scans) % 25 == 0:
-                bar.update(
-                    task,
-                    description=f"{len(scans)} scans · {len(slam.keyframes)} keyframes · "
-                    f"{len(slam.loop_closures)} loop closures · log t+{last_stamp - first_stamp:.0f} s",
+                status.show(
+                    f"{len(scans)} scans · {len(slam.keyframes)} keyframes · "
+                    f"{len(slam.loop_closures)} loop closures · log t+{last_stamp - first_stamp:.0f} s"
                 )
-        if progress:
-            bar.update(task, description=f"{len(scans)} scans · final optimisation and map")
+        status.show(f"{len(scans)} scans · final optimisation and map")
         slam.finish()
         trajectory = slam.trajectory()
         grid_map = rasterise([p for _, p in trajectory], scans, config.grid) if scans else None

@@ -1,13 +1,16 @@
 """The files one robot writes, with the same names whatever the mode (`map`, `sim`, `swarm`, `robot`)::
 
-    map.pgm|yaml|png          its own map (the protocol's local map L): map_server files + a rendering
-                              with the trajectory
-    global_map.pgm|yaml|png   its global map G (swarm modes, once it exists)
+    map.yaml, map.<n>.pgm     its own map (the protocol's local map L): map_server files, the YAML naming
+                              its image version
+    map.png                   a rendering of it with the trajectory
+    global_map.yaml, .<n>.pgm, .png
+                              its global map G (swarm modes, once it exists)
     trajectory.tum            every fed scan's pose estimate (evo's TUM format)
     summary.json              what was read, built and decided (counts, the protocol's statistics)
 
-Each file is replaced atomically (``common.files``); a map's YAML is written
-after its PGM, so a reader never sees metadata naming an image not yet there.
+Each file is replaced atomically (``common.files``); each save of a map writes
+a new image version before the YAML that names it (``MapImage.save``), so a
+reader never sees a new image beside old metadata.
 """
 
 from __future__ import annotations
@@ -26,10 +29,11 @@ MAP, GLOBAL_MAP, TRAJECTORY, SUMMARY = "map", "global_map", "trajectory.tum", "s
 
 
 def save_map(image: MapImage, folder: Path, name: str, trajectory_xy: np.ndarray | None = None) -> None:
-    """``name``.pgm + .yaml (map_server) and ``name``.png with the trajectory drawn, when it has two poses."""
+    """``name``.yaml + ``name``.<n>.pgm (map_server) and ``name``.png, upscaled to be readable, with the trajectory
+    drawn when it has two poses."""
     image.save(folder / f"{name}.yaml")
     trajectories = {"trajectory": trajectory_xy} if trajectory_xy is not None and len(trajectory_xy) >= 2 else None
-    render_png(image, folder / f"{name}.png", trajectories)
+    render_png(image, folder / f"{name}.png", trajectories, scale=None)
 
 
 def write_robot(

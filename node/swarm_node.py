@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from typing import Protocol
 
+import numpy as np
+
 from common.types import Odometry, Pose2, Scan
 from exchange import SwarmAgent
 from exchange.transport import Transport
@@ -39,6 +41,8 @@ class PoseSource(Protocol):
 
     def keyframe_poses(self) -> list[Pose2]: ...
 
+    def pose_covariance(self) -> np.ndarray | None: ...
+
     def trajectory(self) -> list[tuple[float, Pose2]]: ...
 
     def finish(self) -> None: ...
@@ -56,7 +60,7 @@ class SwarmNode:
         )
         # with SLAM off there is no local map: the robot only shares its pose and relays
         self._mapper = LocalMapper(config.grid) if source != "off" else None
-        self._agent = SwarmAgent(robot_id, config.protocol, transport)
+        self._agent = SwarmAgent(robot_id, config.protocol, transport, grid_resolution=config.grid.resolution)
         self._scans = 0
         self._last_publish: float | None = None
         self._last_odometry: Odometry | None = None
@@ -93,6 +97,10 @@ class SwarmNode:
     def trajectory(self) -> list[tuple[float, Pose2]]:
         """Every fed scan's pose estimate, ``(stamp, pose)``."""
         return self._source.trajectory()
+
+    def pose_covariance(self) -> np.ndarray | None:
+        """The pose source's covariance of its newest keyframe (x, y, theta, keyframe frame), if it has one."""
+        return self._source.pose_covariance()
 
     def maps_received_accepted(self) -> tuple[int, int]:
         """Map messages received and accepted so far: cheap enough for a status line."""

@@ -2,7 +2,7 @@
 
 from occupancy.grid import GridConfig, GridError, OccupancyGrid, rasterise
 from occupancy.map_image import FREE, OCCUPIED, UNKNOWN, MapFormatError, MapImage
-from occupancy.render import RenderError, render_map, render_png, trajectory_colours
+from occupancy.render import Marker, RenderError, fit_scale, render_map, render_png, trajectory_colours
 
 __all__ = [
     "FREE",
@@ -12,8 +12,10 @@ __all__ = [
     "GridError",
     "MapFormatError",
     "MapImage",
+    "Marker",
     "OccupancyGrid",
     "RenderError",
+    "fit_scale",
     "rasterise",
     "render_map",
     "render_png",

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import yaml
 
-from common.files import write_bytes, write_text
+from common.files import remove_old_versions, write_new_version, write_text
 
 FREE = 254
 OCCUPIED = 0
@@ -97,7 +97,14 @@ class MapImage:
 
     # --- map_server files -------------------------------------------------
     def save(self, yaml_path: str | Path) -> Path:
-        """Write ``<name>.pgm`` and ``<name>.yaml`` (the YAML names the PGM relatively), each atomically."""
+        """Write ``<name>.<n>.pgm`` and ``<name>.yaml`` naming it relatively, as one atomic pair.
+
+        Each save writes a new image version, then replaces the YAML, then
+        removes the versions before the previous one (``common.files``): a reader
+        never sees a new image beside old metadata, and one that has just read
+        the old YAML still finds its image. A save that fails half-way leaves
+        the old pair whole.
+        """
         yaml_path = Path(yaml_path)
         if yaml_path.suffix not in (".yaml", ".yml"):
             yaml_path = yaml_path.with_suffix(".yaml")
@@ -105,9 +112,9 @@ class MapImage:
         ok, pgm = cv2.imencode(".pgm", self.pixels)
         if not ok:
             raise OSError(f"could not encode {pgm_path}")
-        write_bytes(pgm_path, pgm.tobytes())
+        image = write_new_version(pgm_path, pgm.tobytes())
         meta = {
-            "image": pgm_path.name,
+            "image": image.name,
             "mode": "trinary",
             "resolution": float(self.resolution),
             "origin": [float(self.origin_x), float(self.origin_y), 0.0],
@@ -115,7 +122,8 @@ class MapImage:
             "occupied_thresh": OCCUPIED_THRESH,
             "free_thresh": FREE_THRESH,
         }
-        write_text(yaml_path, yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))  # last: names the PGM
+        write_text(yaml_path, yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))  # names the new PGM
+        remove_old_versions(pgm_path)
         return yaml_path
 
     @classmethod

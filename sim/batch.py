@@ -13,6 +13,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from node.live_view import LiveView
+from sim.animation import FrameRecorder, frame_interval
 from sim.measures import measure
 from sim.outputs import run_directory, write_run
 from sim.runner import run
@@ -42,21 +44,26 @@ class Job:
     overrides: dict = field(default_factory=dict)
 
 
-def execute(job: Job, out: Path, record: Path | None = None, on_step: Callable[[int], None] | None = None) -> dict:
-    """Run one job, write its files, return its measures."""
+def execute(
+    job: Job, out: Path, record: Path | None = None, on_step: Callable[[int], None] | None = None, view: LiveView | None = None,
+    animate: bool = False,
+) -> dict:
+    """Run one job, write its files, return its measures; ``view`` shows it live, ``animate`` also writes
+    the run's animation."""
     scenario = load_scenario(job.run_file, job.overrides)
+    frames = FrameRecorder(frame_interval(scenario.duration)) if animate else None
     recorder = None
     if record is not None:
         from sim.record import Recording
 
         recorder = Recording(scenario, run_directory(record, scenario.name, job.seed))
     try:
-        result = run(scenario, job.seed, recorder, on_step)
+        result = run(scenario, job.seed, recorder, on_step, frames, view=view)
     finally:
         if recorder is not None:
             recorder.close()
     measures = measure(result)
-    write_run(result, measures, out)
+    write_run(result, measures, out, frames.frames if frames is not None else None)
     return measures
 
 
@@ -76,24 +83,27 @@ def run_batch(
     workers: int = 1,
     record: Path | None = None,
     on_progress: Callable[[int, int], None] | None = None,
+    view: LiveView | None = None,
+    animate: bool = False,
 ) -> list[dict]:
     """Every job's measures, in job order. ``on_progress(job_index, steps_done)`` reports progress.
 
-    With one worker the jobs run in this process and report every few steps;
-    with more, each job reports when it finishes.
+    With one worker the jobs run in this process, report every few steps and
+    show live in ``view``; with more, each job reports when it finishes (and
+    ``view`` shows only that progress: worker processes cannot hand it their maps).
     """
     plan(jobs)  # user errors surface here, before any worker starts
     if workers <= 1 or len(jobs) <= 1:
         results = []
         for i, job in enumerate(jobs):
             report = None if on_progress is None else (lambda n, i=i: n % 20 == 0 and on_progress(i, n))
-            results.append(execute(job, out, record, report))
+            results.append(execute(job, out, record, report, view, animate))
             if on_progress is not None:
                 on_progress(i, results[-1]["steps"])
         return results
     results: list[dict | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(execute, job, out, record): i for i, job in enumerate(jobs)}
+        futures = {pool.submit(execute, job, out, record, None, None, animate): i for i, job in enumerate(jobs)}
         for future in as_completed(futures):
             i = futures[future]
             results[i] = future.result()

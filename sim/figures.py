@@ -19,6 +19,7 @@ import numpy as np
 
 from occupancy.map_image import MapImage
 from occupancy.metrics import ORANGE_MIN
+from occupancy.render import fit_scale, write_png
 from sim.consensus import free_agreement
 
 #: The thesis' six colours, BGR.
@@ -71,8 +72,10 @@ def global_colours(global_map: MapImage) -> tuple[np.ndarray, list[tuple[str, st
     return image, legend
 
 
-def with_legend(image: np.ndarray, legend: Sequence[tuple[str, str]], title: str, scale: int = 3) -> np.ndarray:
-    """``image`` enlarged ``scale`` times, a title above and the colour legend to the right."""
+def with_legend(image: np.ndarray, legend: Sequence[tuple[str, str]], title: str, scale: int | None = None) -> np.ndarray:
+    """``image`` enlarged ``scale`` times (default: to ``FIGURE_LONG_SIDE``), a title above and the colour legend
+    to the right."""
+    scale = fit_scale(image) if scale is None else scale
     big = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     row_h, pad, swatch = 22, 10, 14
     text_w = max(cv2.getTextSize(label, _FONT, 0.45, 1)[0][0] for _, label in legend) + swatch + 3 * pad
@@ -93,18 +96,10 @@ def consensus_figure(local_maps: Sequence[MapImage], path: str | Path, title: st
     """The thesis' coloured merge of the local maps (Figure 4.6(f)) as a PNG."""
     _, counts = free_agreement(local_maps)
     image, legend = agreement_colours(counts, len(local_maps))
-    return _write(path, with_legend(image, legend, title))
+    return write_png(path, with_legend(image, legend, title))
 
 
 def global_figure(global_map: MapImage, path: str | Path, title: str = "global map") -> Path:
     """A robot's global map coloured by grey-level bands (Figure 4.6(b)) as a PNG."""
     image, legend = global_colours(global_map)
-    return _write(path, with_legend(image, legend, title))
-
-
-def _write(path: str | Path, image: np.ndarray) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), image):
-        raise OSError(f"{path}: could not write PNG")
-    return path
+    return write_png(path, with_legend(image, legend, title))

@@ -8,9 +8,13 @@
                                 decision) and the SLAM summary
     <robot>/truth.tum, odometry.tum
                                 true and raw-odometry poses at the trajectory's stamps
-    merged_local.pgm|yaml       the merge of all local maps with equal contribution
-    truth.pgm|yaml              the true arena at the grid resolution
-    figures/*.png               thesis-palette renderings with legends
+    merged_local.yaml|<n>.pgm   the merge of all local maps with equal contribution
+    truth.yaml|<n>.pgm          the true arena at the grid resolution
+    figures/*.png               thesis-palette renderings with legends (<robot>_global.png,
+                                merged_local.png); map-style figures (<robot>_local_map.png,
+                                <robot>_global_map.png, truth.png, sim.map_figures); the
+                                exchange timeline (timeline.png, sim.timeline)
+    figures/animation.gif       the run animated, with --animate (sim.animation)
     measures.json               the run's numbers (sim.measures)
 """
 
@@ -21,17 +25,20 @@ from pathlib import Path
 from common.files import write_json
 from graphslam.trajectory import write_tum
 from node.outputs import write_robot
+from sim.animation import Frame, write_animation
 from sim.consensus import equal_merge
 from sim.figures import consensus_figure, global_figure
+from sim.map_figures import write_map_figures
 from sim.runner import RunResult
+from sim.timeline import write_timeline
 
 
 def run_directory(out: str | Path, scenario: str, seed: int) -> Path:
     return Path(out) / scenario / f"seed-{seed}"
 
 
-def write_run(result: RunResult, measures: dict, out: str | Path) -> Path:
-    """Write every file of ``result`` and return the run's directory."""
+def write_run(result: RunResult, measures: dict, out: str | Path, frames: list[Frame] | None = None) -> Path:
+    """Write every file of ``result`` (and the animation of ``frames``, when given); return the run's directory."""
     folder = run_directory(out, result.scenario, result.seed)
     folder.mkdir(parents=True, exist_ok=True)
     for robot in result.robots:
@@ -48,5 +55,9 @@ def write_run(result: RunResult, measures: dict, out: str | Path) -> Path:
         equal_merge(local_maps).save(folder / "merged_local.yaml")
         consensus_figure(local_maps, folder / "figures" / "merged_local.png", f"{result.scenario} seed {result.seed}: merge of the local maps")
     result.truth_map.save(folder / "truth.yaml")
+    write_map_figures(result, folder / "figures")
+    write_timeline(result, folder / "figures" / "timeline.png")
+    if frames:
+        write_animation(result, frames, folder / "figures" / "animation.gif")
     write_json(folder / "measures.json", measures)
     return folder

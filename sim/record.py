@@ -1,15 +1,35 @@
-"""Recording a simulated run's raw sensor streams, as the project's log readers read them back.
+"""Recording a simulated run: CARMEN logs and a ROS 2 bag (MCAP) that Foxglove and RViz open.
 
 Per run directory::
 
     <robot>.clf            CARMEN: ODOM lines and 360° RAWLASER1 lines (10 Hz), for `graphslam map`
-    bag/                   one ROS 2 bag: /<robot>/scan (sensor_msgs/LaserScan), /<robot>/odom (nav_msgs/Odometry)
-    initial_poses.yaml     robot -> [x, y, theta], for `graphslam swarm --initial-poses`
+    bag/                   one ROS 2 bag in MCAP storage (topics below), for `graphslam map|swarm`,
+                           Foxglove and RViz
+    initial_poses.yaml     robot -> [x, y, theta], which `graphslam swarm` picks up
 
-Scans are written as the lidar gave them: 0 for a dropped beam (below
-``range_min``, so unusable), +inf for no return (REP-117); CARMEN has no +inf, so
-no return is written as the lidar's maximum range, which the reader treats as
-"no return" too. Odometry is in the shared world frame (the known initial pose).
+The bag follows ROS conventions. Frames (REP 105): ``map`` is the shared world
+frame; per robot ``rvrN/odom`` (its wheel odometry; it starts at the known
+initial pose, so ``map → rvrN/odom`` is the identity until SLAM corrects it),
+``rvrN/base_link`` and ``rvrN/laser`` (the lidar, at the robot's centre).
+Topics:
+
+    /tf                    rvrN/odom → rvrN/base_link at every odometry sample; map → rvrN/odom
+                           (SLAM estimate ∘ odometry⁻¹) at every SLAM pose
+    /tf_static             rvrN/base_link → rvrN/laser (transient local, as robot_state_publisher does)
+    /rvrN/scan             sensor_msgs/LaserScan in rvrN/laser: +inf for no return (REP 117),
+                           NaN for a dropped or too-close beam
+    /rvrN/odom             nav_msgs/Odometry, pose covariance from the engine's odometry noise model
+                           (slam.backend.odometry_sigma_*_per_*), accumulated along the path
+    /rvrN/pose             geometry_msgs/PoseWithCovarianceStamped in map: the SLAM estimate, with
+                           iSAM2's marginal covariance of the newest keyframe
+    /rvrN/ground_truth     geometry_msgs/PoseStamped in map: the true pose
+    /rvrN/map              nav_msgs/OccupancyGrid in map: the local map at each update (trinary, as
+                           map_server publishes our map.yaml; transient local, as map_server offers it)
+    /rvrN/global_map       the same for the global map (grey: map_server's scale mode, see
+                           occupancy.occupancy_grid)
+
+CARMEN has no +inf, so there no return is written as the lidar's maximum range,
+which the reader treats as "no return" too.
 """
 
 from __future__ import annotations
@@ -20,11 +40,30 @@ from typing import IO
 
 import numpy as np
 import yaml
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
 
-from common.types import Odometry, Scan
+from common.types import Odometry, Pose2, Scan
+from occupancy.map_image import MapImage
+from sim import ros_messages as ros
 from sim.scenario import Scenario
 
 HOSTNAME = "sim"
+MAP_FRAME = "map"
+_NEVER = QosTime(sec=0, nsec=0)
+#: /tf_static and the maps are latched, as robot_state_publisher and map_server offer them: a player
+#: hands the last one to late subscribers, and RViz's Map display (transient local) accepts them
+LATCHED = Qos(
+    QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
+    _NEVER, _NEVER, QosLiveliness.AUTOMATIC, _NEVER, False,
+)
 
 
 def carmen_odom(odom: Odometry) -> str:
@@ -38,99 +77,113 @@ def carmen_rawlaser(scan: Scan) -> str:
     ranges = np.where(np.isfinite(ranges), ranges, scan.range_max)
     n = len(ranges)
     head = f"RAWLASER1 0 {scan.angle_min:.9f} {scan.angle_increment * n:.9f} {scan.angle_increment:.9f} {scan.range_max:.3f} 0.01 0 {n}"
-    body = " ".join(f"{r:.3f}" for r in ranges)
+    body = " ".join(["%.3f"] * n) % tuple(ranges.tolist())  # one format call: 2.5x faster than one per beam
     return f"{head} {body} 0 {scan.stamp:.6f} {HOSTNAME} {scan.stamp:.6f}"
 
 
+def frames(robot: str) -> tuple[str, str, str]:
+    """A robot's odometry, body and lidar frames (REP 105, one namespace per robot)."""
+    return f"{robot}/odom", f"{robot}/base_link", f"{robot}/laser"
+
+
+class _RobotTrack:
+    """What the recorder keeps of one robot between messages."""
+
+    def __init__(self) -> None:
+        self.odometry: Odometry | None = None
+        self.variance = np.zeros(3)  # accumulated odometry variance: x, y, theta
+        self.local: MapImage | None = None
+        self.global_: MapImage | None = None
+
+
 class Recording:
-    """A ``sim.runner.Recorder`` that streams every robot's odometry and scans to CARMEN logs and a ROS 2 bag."""
+    """A ``sim.runner.Recorder`` streaming every robot's sensors, estimates and maps to CARMEN logs and a bag."""
 
     def __init__(self, scenario: Scenario, directory: str | Path) -> None:
-        from rosbags.rosbag2 import Writer
-        from rosbags.typesys import Stores, get_typestore
-
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         bag = self.directory / "bag"
         if bag.exists():
             raise FileExistsError(f"{bag}: a recording is already there")
-        self._store = get_typestore(Stores.ROS2_HUMBLE)
-        self._bag = Writer(bag, version=8)
+        self._noise = scenario.slam.backend
+        self._ros = ros.RosMessages()
+        self._bag = Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP)
         self._bag.open()
+        self._connections: dict[str, object] = {}
         self._carmen: dict[str, IO[str]] = {}
-        self._topics: dict[str, tuple] = {}
+        self._tracks: dict[str, _RobotTrack] = {}
         names = [r.name for r in scenario.robots]
         for name in names:
             f = (self.directory / f"{name}.clf").open("w")
             f.write(f"# CARMEN log of simulated robot {name}, scenario {scenario.name}\n")
             self._carmen[name] = f
-            self._topics[name] = (
-                self._bag.add_connection(f"/{name}/scan", "sensor_msgs/msg/LaserScan", typestore=self._store),
-                self._bag.add_connection(f"/{name}/odom", "nav_msgs/msg/Odometry", typestore=self._store),
-            )
+            self._tracks[name] = _RobotTrack()
+        static = [(frames(name)[1], frames(name)[2], Pose2(0.0, 0.0, 0.0)) for name in names]
+        self._write("/tf_static", ros.TF, 0.0, self._ros.tf(0.0, static), qos=LATCHED)
         poses = {r.name: [float(v) for v in r.pose] for r in scenario.robots}
         (self.directory / "initial_poses.yaml").write_text(yaml.safe_dump(poses, sort_keys=False))
 
-    def add(self, robot: str, odometry: Odometry, scan: Scan | None) -> None:
+    # --- what the runner hands over -------------------------------------------------
+    def add(self, robot: str, odometry: Odometry, scan: Scan | None, truth: Pose2 | None = None) -> None:
+        """One step's odometry (and sweep) of ``robot``, with its true pose."""
+        track = self._tracks[robot]
+        odom_frame, base_frame, laser_frame = frames(robot)
         log = self._carmen[robot]
-        scan_conn, odom_conn = self._topics[robot]
         log.write(carmen_odom(odometry) + "\n")
-        self._write(odom_conn, odometry.stamp, self._odometry_msg(odometry), "nav_msgs/msg/Odometry")
+        if track.odometry is None:  # odometry starts at the initial pose, in the world frame
+            self._write("/tf", ros.TF, odometry.stamp, self._ros.tf(odometry.stamp, [(MAP_FRAME, odom_frame, Pose2(0.0, 0.0, 0.0))]))
+        else:
+            track.variance += self._odometry_variance(track.odometry.pose.between(odometry.pose))
+        track.odometry = odometry
+        covariance = np.diag(track.variance)
+        self._write(f"/{robot}/odom", ros.ODOMETRY, odometry.stamp,
+                    self._ros.odometry(odometry.stamp, odometry.pose, odom_frame, base_frame, covariance))
+        self._write("/tf", ros.TF, odometry.stamp, self._ros.tf(odometry.stamp, [(odom_frame, base_frame, odometry.pose)]))
+        if truth is not None:
+            self._write(f"/{robot}/ground_truth", ros.POSE, odometry.stamp, self._ros.pose_stamped(odometry.stamp, MAP_FRAME, truth))
         if scan is not None:
             log.write(carmen_rawlaser(scan) + "\n")
-            self._write(scan_conn, scan.stamp, self._scan_msg(robot, scan), "sensor_msgs/msg/LaserScan")
+            self._write(f"/{robot}/scan", ros.SCAN, scan.stamp, self._ros.scan(scan, laser_frame))
+
+    def add_estimate(self, robot: str, stamp: float, pose: Pose2, covariance: np.ndarray | None) -> None:
+        """A SLAM pose (covariance in the keyframe's frame, or None): /rvrN/pose and the map → odom correction."""
+        world = None if covariance is None else ros.to_parent_frame(pose, covariance)
+        self._write(f"/{robot}/pose", ros.POSE_COVARIANCE, stamp, self._ros.pose_with_covariance(stamp, MAP_FRAME, pose, world))
+        odometry = self._tracks[robot].odometry
+        if odometry is not None:
+            correction = pose.compose(odometry.pose.inverse())
+            self._write("/tf", ros.TF, stamp, self._ros.tf(stamp, [(MAP_FRAME, frames(robot)[0], correction)]))
+
+    def add_maps(self, robot: str, stamp: float, local_map: MapImage | None, global_map: MapImage | None) -> None:
+        """The robot's maps now; written when they changed since the last call."""
+        track = self._tracks[robot]
+        if local_map is not None and local_map is not track.local:
+            grid = self._ros.occupancy_grid(stamp, MAP_FRAME, local_map, "trinary")
+            self._write(f"/{robot}/map", ros.GRID, stamp, grid, qos=LATCHED)
+        if global_map is not None and global_map is not track.global_:
+            grid = self._ros.occupancy_grid(stamp, MAP_FRAME, global_map, "scale")
+            self._write(f"/{robot}/global_map", ros.GRID, stamp, grid, qos=LATCHED)
+        track.local, track.global_ = local_map, global_map
 
     def close(self) -> None:
         for f in self._carmen.values():
             f.close()
         self._bag.close()
 
-    # --- ROS messages ---------------------------------------------------------------
-    def _write(self, connection, stamp: float, message, msgtype: str) -> None:
-        self._bag.write(connection, int(round(stamp * 1e9)), self._store.serialize_cdr(message, msgtype))
+    # --- internals ------------------------------------------------------------------
+    def _odometry_variance(self, motion: Pose2) -> np.ndarray:
+        """Variance one odometry increment adds, by the engine's per-metre and per-radian noise terms."""
+        c = self._noise
+        dist = math.hypot(motion.x, motion.y)
+        s_xy = c.odometry_sigma_xy_per_m * dist
+        s_th = c.odometry_sigma_theta_per_rad * abs(motion.theta) + c.odometry_sigma_theta_per_m * dist
+        return np.array([s_xy, s_xy, s_th]) ** 2
 
-    def _header(self, stamp: float, frame: str):
-        t = self._store.types
-        sec = int(math.floor(stamp))
-        return t["std_msgs/msg/Header"](
-            stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((stamp - sec) * 1e9)) % 1_000_000_000),
-            frame_id=frame,
-        )
-
-    def _scan_msg(self, robot: str, scan: Scan):
-        n = len(scan.ranges)
-        return self._store.types["sensor_msgs/msg/LaserScan"](
-            header=self._header(scan.stamp, f"{robot}/laser"),
-            angle_min=float(scan.angle_min),
-            angle_max=float(scan.angle_min + scan.angle_increment * (n - 1)),
-            angle_increment=float(scan.angle_increment),
-            time_increment=0.0,
-            scan_time=0.1,
-            range_min=float(scan.range_min),
-            range_max=float(scan.range_max),
-            ranges=np.asarray(scan.ranges, dtype=np.float32),
-            intensities=np.zeros(0, dtype=np.float32),
-        )
-
-    def _odometry_msg(self, odometry: Odometry):
-        t = self._store.types
-        p = odometry.pose
-        zeros = np.zeros(36, dtype=np.float64)
-        return t["nav_msgs/msg/Odometry"](
-            header=self._header(odometry.stamp, "odom"),
-            child_frame_id="base_link",
-            pose=t["geometry_msgs/msg/PoseWithCovariance"](
-                pose=t["geometry_msgs/msg/Pose"](
-                    position=t["geometry_msgs/msg/Point"](x=p.x, y=p.y, z=0.0),
-                    orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(p.theta / 2), w=math.cos(p.theta / 2)),
-                ),
-                covariance=zeros,
-            ),
-            twist=t["geometry_msgs/msg/TwistWithCovariance"](
-                twist=t["geometry_msgs/msg/Twist"](
-                    linear=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
-                    angular=t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
-                ),
-                covariance=zeros,
-            ),
-        )
+    def _write(self, topic: str, msgtype: str, stamp: float, message, qos: Qos | None = None) -> None:
+        connection = self._connections.get(topic)
+        if connection is None:
+            connection = self._bag.add_connection(
+                topic, msgtype, typestore=self._ros.store, offered_qos_profiles=[qos] if qos is not None else ()
+            )
+            self._connections[topic] = connection
+        self._bag.write(connection, round(stamp * 1e9), self._ros.serialize(message, msgtype))

@@ -5,13 +5,15 @@ A source like the simulator: the logs (one per robot, or one ROS 2 bag with
 one ``SwarmNode`` per robot on an in-process bus. Robots meet when their pose
 estimates are within the camera range (and, when a scenario gives the arena,
 no wall lies between those estimates); then the seeing robot publishes its
-global map. Node settings and initial poses come from a scenario when given.
+global map. Node settings and initial poses come from a scenario when given;
+without a scenario or a pose file, the ``initial_poses.yaml`` that ``--record``
+writes beside the logs is used when it is there.
 """
 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +25,10 @@ from exchange import InProcessBus
 from graphslam.readers import LogError, open_log
 from node.config import NodeConfig
 from node.drive import Tick, drive
+from node.live_state import RunFeed
+from node.live_view import LiveView
 from node.outputs import write_robot
+from node.status_line import StatusLine
 from node.swarm_node import SwarmNode
 from sim.arena import Arena
 from sim.scenario import load_scenario
@@ -63,7 +68,20 @@ def open_sources(logs: Sequence[Path]) -> dict[str, object]:
     return {name: open_log(p) for name, p in zip(names, logs)}
 
 
-def _initial_poses(names: list[str], path: Path | None, scenario_poses: dict[str, Pose2]) -> dict[str, Pose2]:
+INITIAL_POSES = "initial_poses.yaml"
+
+
+def recorded_initial_poses(logs: Sequence[Path]) -> Path | None:
+    """The ``initial_poses.yaml`` written by ``--record`` beside the logs (or beside the bag), if any."""
+    for log in logs:
+        candidate = Path(log).parent / INITIAL_POSES
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _initial_poses(names: list[str], path: Path | None, scenario_poses: dict[str, Pose2], strict: bool = True) -> dict[str, Pose2]:
+    """Each robot's start: the file's, else the scenario's, else the origin; ``strict`` refuses names not replayed."""
     poses = dict(scenario_poses)
     if path is not None:
         try:
@@ -74,7 +92,7 @@ def _initial_poses(names: list[str], path: Path | None, scenario_poses: dict[str
             if not (isinstance(value, (list, tuple)) and len(value) == 3):
                 raise ReplayError(f"{path}: {name}: expected [x, y, theta]")
             poses[str(name)] = Pose2(*map(float, value))
-    unknown = sorted(set(poses) - set(names)) if path is not None else []
+    unknown = sorted(set(poses) - set(names)) if path is not None and strict else []
     if unknown:
         raise ReplayError(f"initial poses for robots not in the recording: {unknown} (robots: {names})")
     return {name: poses.get(name, Pose2(0.0, 0.0, 0.0)) for name in names}
@@ -97,8 +115,14 @@ def replay(
     initial_poses: Path | None = None,
     scenario: str | None = None,
     camera_range: float = 1.0,
+    progress: bool = False,
+    warn: Callable[[str], None] | None = None,
+    view: LiveView | None = None,
 ) -> dict:
-    """Replay ``logs`` as a swarm, write per-robot maps, trajectories and statistics; return the summary."""
+    """Replay ``logs`` as a swarm, write per-robot maps, trajectories and statistics; return the summary.
+
+    ``warn`` hears about robots put at the origin for want of initial poses;
+    ``progress`` shows a progress line on stderr, ``view`` the replay live."""
     sources = open_sources([Path(p) for p in logs])
     names = list(sources)
     node_config, arena, scenario_poses = NodeConfig(), None, {}
@@ -107,11 +131,18 @@ def replay(
         node_config = world.node_config()
         arena = world.build_arena()
         scenario_poses = {r.name: Pose2(*r.pose) for r in world.robots}
-    poses = _initial_poses(names, initial_poses, scenario_poses)
+    given = initial_poses
+    if given is None and scenario is None:
+        initial_poses = recorded_initial_poses(logs)
+    if initial_poses is None and scenario is None and warn is not None:
+        warn(f"no initial poses (no --initial-poses, --scenario or {INITIAL_POSES} beside the logs): every robot starts at 0,0,0")
+    poses = _initial_poses(names, initial_poses, scenario_poses, strict=given is not None)
     bus = InProcessBus()
     nodes = [SwarmNode(i, node_config, bus.endpoint(i), poses[name]) for i, name in enumerate(names)]
     scans = [0] * len(nodes)
     last_stamp = 0.0
+    feed = None if view is None else RunFeed(view, f"replay of {', '.join(names)}", names, nodes, unit="scans")
+    status = StatusLine(progress)
 
     def ticks() -> Iterator[Tick]:
         nonlocal last_stamp
@@ -119,23 +150,32 @@ def replay(
             if isinstance(item, Scan):
                 scans[rid] += 1
                 last_stamp = stamp
+                if feed is not None:
+                    feed.update(sum(scans), stamp)
+                if progress and sum(scans) % 100 == 0:
+                    accepted = sum(node.maps_received_accepted()[1] for node in nodes)
+                    status.show(f"{sum(scans)} scans of {len(nodes)} robots · {accepted} maps accepted · log t={stamp:.0f} s")
                 yield Tick(stamp, [(rid, item)], lambda rid=rid: [rid] if _sees_another(rid, nodes, camera_range, arena) else [])
             else:
                 yield Tick(stamp, [(rid, item)], list)
 
-    try:
-        drive(nodes, bus, ticks())
-    except LogError as exc:
-        raise ReplayError(str(exc)) from None
+    with status:
+        try:
+            drive(nodes, bus, ticks())
+        except LogError as exc:
+            raise ReplayError(str(exc)) from None
     out = Path(out)
-    summary: dict = {"logs": [str(p) for p in logs], "robots": {}}
+    summary: dict = {"logs": [str(p) for p in logs], "initial_poses": str(initial_poses) if initial_poses else scenario, "robots": {}}
     for rid, (name, node) in enumerate(zip(names, nodes)):
         node.refresh_local_map(last_stamp)  # the maps at the end of the recording
         robot = {"scans": scans[rid], "slam": node.summary(), "protocol": node.protocol_stats()}
         write_robot(out / name, node.local_map, node.global_map, node.trajectory(), robot)
-        decisions = {k: v for k, v in robot["protocol"].items() if k != "decisions"}  # in the robot's own file only
+        per_message = ("decisions", "ignored_messages")  # in the robot's own file only
+        decisions = {k: v for k, v in robot["protocol"].items() if k not in per_message}
         summary["robots"][name] = {**robot, "protocol": decisions}
         node.close()
+    if feed is not None:
+        feed.finish()
     write_json(out / "summary.json", summary)
     return summary
 

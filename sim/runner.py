@@ -8,8 +8,8 @@ its global map (at most once per ``swarm.publish_interval``). The simulator
 stays a source: SLAM and protocol live in the nodes.
 
 Determinism: the world and the bus draw from generators seeded with the run's
-seed; the agents' random session ids only tag messages and never change a
-decision, so the same seed gives the same numbers.
+seed; the agents' epochs (the wall clock at start) only order messages and
+never change a decision, so the same seed gives the same numbers.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from common.types import Odometry, Pose2, Scan
 from exchange import InProcessBus
 from graphslam.trajectory import Trajectory
 from node.drive import Tick, drive
+from node.live_state import RunFeed
+from node.live_view import LiveView
 from node.swarm_node import SwarmNode
 from occupancy.map_image import MapImage
 from sim.scenario import Scenario
@@ -32,9 +34,21 @@ from sim.world import World
 
 
 class Recorder(Protocol):
-    """Receives every robot's raw sensor stream (see ``sim.record``)."""
+    """Receives every robot's sensor stream and true pose, its SLAM poses and its maps (see ``sim.record``)."""
 
-    def add(self, robot: str, odometry: Odometry, scan: Scan | None) -> None: ...
+    def add(self, robot: str, odometry: Odometry, scan: Scan | None, truth: Pose2 | None = None) -> None: ...
+
+    def add_estimate(self, robot: str, stamp: float, pose: Pose2, covariance: np.ndarray | None) -> None: ...
+
+    def add_maps(self, robot: str, stamp: float, local_map: MapImage | None, global_map: MapImage | None) -> None: ...
+
+
+class FrameSink(Protocol):
+    """Takes snapshots of the swarm while it runs (see ``sim.animation.FrameRecorder``)."""
+
+    def due(self, stamp: float) -> bool: ...
+
+    def add(self, stamp: float, truth: list[Pose2], estimates: list[Pose2], global_maps: list[MapImage | None]) -> None: ...
 
 
 @dataclass(eq=False)
@@ -68,6 +82,7 @@ class RunResult:
     truth_map: MapImage
     rooms: list[np.ndarray] = field(default_factory=list)  # room polygons (vertices), for table 4.3
     bus: dict = field(default_factory=dict)
+    threshold: float | None = None  # the protocol's RMSD acceptance threshold, for the figures
 
     @property
     def real_time_factor(self) -> float:
@@ -101,8 +116,11 @@ def run(
     seed: int,
     recorder: Recorder | None = None,
     on_step: Callable[[int], None] | None = None,
+    frames: FrameSink | None = None,
+    view: LiveView | None = None,
 ) -> RunResult:
-    """Run ``scenario`` with ``seed``; ``on_step(step)`` is called after every step (for progress)."""
+    """Run ``scenario`` with ``seed``; ``on_step(step)`` is called after every step (for progress),
+    ``frames`` gets a snapshot whenever it says one is due, ``view`` shows the run live."""
     started, started_cpu = time.perf_counter(), time.process_time()
     world = World(scenario, seed)
     bus = InProcessBus(scenario.faults.drop_probability, scenario.faults.latency, seed)
@@ -110,6 +128,7 @@ def run(
         SwarmNode(rid, scenario.node_config(rid), bus.endpoint(rid), world.initial_pose(rid))
         for rid in range(len(scenario.robots))
     ]
+    feed = None if view is None else RunFeed(view, f"{scenario.name} seed {seed}", world.names, nodes, scenario.steps)
     truth = [_Track() for _ in nodes]
     odometry = [_Track() for _ in nodes]
     removed_at: dict[int, int] = {}
@@ -127,23 +146,44 @@ def run(
             inputs: list[tuple[int, Odometry | Scan]] = []
             for obs in step.observations:
                 if recorder is not None:
-                    recorder.add(world.names[obs.robot_id], obs.odometry, obs.scan)
+                    recorder.add(world.names[obs.robot_id], obs.odometry, obs.scan, world.true_pose(obs.robot_id))
                 inputs.append((obs.robot_id, obs.odometry))
                 if obs.scan is not None:
                     inputs.append((obs.robot_id, obs.scan))
             seeing = [obs.robot_id for obs in step.observations if obs.sees]
             yield Tick(step.stamp, inputs, lambda seeing=seeing: seeing)
+            if recorder is not None:
+                record_maps(step.stamp, [obs.robot_id for obs in step.observations])
+            if frames is not None and frames.due(step.stamp):
+                frames.add(
+                    step.stamp,
+                    [world.true_pose(rid) for rid in range(len(nodes))],
+                    [node.pose for node in nodes],
+                    [node.global_map for node in nodes],
+                )
             if on_step is not None:
                 on_step(step.step)
+            if feed is not None:
+                feed.update(step.step, step.stamp)
+
+    def record_maps(stamp: float, rids: list[int]) -> None:
+        for rid in rids:
+            recorder.add_maps(world.names[rid], stamp, nodes[rid].local_map, nodes[rid].global_map)
 
     def on_pose(rid: int, scan: Scan, pose: Pose2) -> None:
         truth[rid].add(scan.stamp, world.true_pose(rid))
         odometry[rid].add(scan.stamp, world.odometry_pose(rid))
+        if recorder is not None:
+            recorder.add_estimate(world.names[rid], scan.stamp, pose, nodes[rid].pose_covariance())
 
     drive(nodes, bus, ticks(), on_pose)
     for rid, node in enumerate(nodes):
         if rid not in removed_at:
             node.refresh_local_map(world.time)  # the maps as they stand at the end, not up to 2 s old
+    if recorder is not None:
+        record_maps(world.time, [rid for rid in range(len(nodes)) if rid not in removed_at])
+    if feed is not None:
+        feed.finish()
     robots = [
         RobotRun(
             robot_id=rid,
@@ -175,4 +215,5 @@ def run(
         truth_map=world.arena.truth_map(scenario.grid.resolution),
         rooms=[room.vertices_array() for room in scenario.arena.rooms],
         bus={"published": bus.published, "delivered": bus.delivered, "dropped": bus.dropped},
+        threshold=scenario.protocol.threshold,
     )

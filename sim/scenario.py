@@ -10,6 +10,7 @@ is the one loader, :class:`ScenarioError` its one error.
 
 from __future__ import annotations
 
+import difflib
 import math
 from importlib import resources
 from pathlib import Path
@@ -215,7 +216,9 @@ def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = N
     else:
         source = Path(name_or_path)
         if not source.is_file():
-            raise ScenarioError(f"no built-in scenario or file named {text!r} (built-ins: {', '.join(builtin_scenarios())})")
+            close = difflib.get_close_matches(text, builtin_scenarios(), n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ScenarioError(f"no built-in scenario or file named {text!r} ({hint}built-ins: {', '.join(builtin_scenarios())})")
     try:
         data = read_yaml_mapping(source, "a scenario mapping")
     except ConfigError as exc:

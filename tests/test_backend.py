@@ -2,11 +2,12 @@
 
 import math
 
+import gtsam
 import numpy as np
 import pytest
 
 from common.types import Pose2
-from graphslam.backend import BackendConfig, PoseGraph
+from graphslam.backend import BackendConfig, Constraint, PoseGraph
 
 
 def square(n_side: int = 10, side: float = 4.0) -> list[Pose2]:
@@ -79,3 +80,44 @@ def test_gaussian_closure_would_be_pulled_off(truth):
     graph.add_scan_match(0, 15, Pose2(0.0, 0.0, 0.0), LOOP_INFO)
     graph.optimise_batch()
     assert graph.poses()[15].distance(truth[15]) > 1.0
+
+
+def test_a_corridor_match_without_odometry_stays_solvable():
+    """No information along the corridor's axis would leave the new pose undetermined: the floor keeps it solvable."""
+    graph = PoseGraph(BackendConfig())
+    graph.add_pose(0, Pose2(0.0, 0.0, 0.0), prior=True)
+    graph.add_pose(1, Pose2(1.0, 0.0, 0.0))
+    assert graph.add_scan_match(0, 1, Pose2(1.0, 0.0, 0.0), np.diag([0.0, 1e4, 1e4]))
+    graph.update()
+    assert graph.poses()[1].distance(Pose2(1.0, 0.0, 0.0)) < 1e-6
+    assert graph.recoveries == 0
+
+
+def test_a_factor_that_is_not_finite_is_refused_and_counted():
+    graph = PoseGraph(BackendConfig())
+    graph.add_pose(0, Pose2(0.0, 0.0, 0.0), prior=True)
+    graph.add_pose(1, Pose2(1.0, 0.0, 0.0))
+    assert not graph.add_scan_match(0, 1, Pose2(1.0, 0.0, 0.0), np.full((3, 3), np.nan))
+    assert graph.factor_counts["refused_scan_match"] == 1 and graph.factor_counts["scan_match"] == 0
+
+
+def test_an_indeterminate_system_is_recovered_without_the_new_closures():
+    """iSAM2 refuses a batch whose new pose nothing constrains: it is rebuilt, the pose held at its guess, and counted."""
+    graph = PoseGraph(BackendConfig())
+    graph.add_pose(0, Pose2(0.0, 0.0, 0.0), prior=True)
+    graph.add_pose(1, Pose2(1.0, 0.0, 0.0))
+    graph.add_odometry(0, 1, Pose2(1.0, 0.0, 0.0))
+    graph.update()
+    graph.add_pose(2, Pose2(2.0, 0.0, 0.0))  # only a closure reaches it, and that one says nothing about theta
+    graph._add_between(  # a factor whose noise model carries no information at all: as singular as it gets
+        Constraint("loop_closure", 1, 2, Pose2(1.0, 0.0, 0.0), np.zeros((3, 3))),
+        gtsam.noiseModel.Gaussian.Information(np.diag([1e4, 1e4, 0.0])),
+    )
+    graph.update()
+    assert graph.recoveries == 1
+    assert graph.factor_counts["dropped_loop_closure"] == 1 and graph.factor_counts["loop_closure"] == 0
+    assert graph.poses()[2].distance(Pose2(2.0, 0.0, 0.0)) < 1e-6
+    graph.add_pose(3, Pose2(3.0, 0.0, 0.0))
+    graph.add_odometry(2, 3, Pose2(1.0, 0.0, 0.0))
+    graph.update()  # the rebuilt solver goes on
+    assert len(graph.poses()) == 4

@@ -2,6 +2,7 @@
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -9,7 +10,7 @@ from typer.testing import CliRunner
 
 from cli.app import app
 from graphslam.trajectory import read_tum
-from occupancy import FREE, OCCUPIED, MapImage
+from occupancy import FREE, OCCUPIED, MapImage, fit_scale
 from tests.synthetic import drifting_odometry, loop_path, write_carmen
 
 runner = CliRunner()
@@ -35,10 +36,22 @@ def mapped(tmp_path_factory):
 def test_map_writes_every_output(mapped):
     result, out, _ = mapped
     assert result.exit_code == 0, result.output
-    for name in ("map.pgm", "map.yaml", "map.png", "trajectory.tum", "summary.json"):
+    for name in ("map.1.pgm", "map.yaml", "map.png", "trajectory.tum", "summary.json"):
         assert (out / name).is_file(), name
     meta = yaml.safe_load((out / "map.yaml").read_text())
     assert set(meta) == {"image", "mode", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"}
+
+
+def test_map_png_is_upscaled_crisp_with_its_legend_below_the_map(mapped):
+    _, out, _ = mapped
+    m = MapImage.load(out / "map.yaml")
+    png = cv2.imread(str(out / "map.png"))
+    scale = fit_scale(m)
+    assert scale > 1 and png.shape[1] == scale * m.width and max(png.shape[:2]) >= 800
+    assert png.shape[0] > scale * m.height  # scale bar and legend in a band of their own
+    expected = cv2.resize(m.pixels, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
+    drawn = (png[: scale * m.height] != expected[:, :, None]).any(axis=2)
+    assert drawn.mean() < 0.1  # only the trajectory covers cells; every other pixel is its cell's grey
 
 
 def test_map_is_right_where_the_room_is(mapped):
@@ -123,14 +136,16 @@ def test_sim_end_to_end_on_a_tiny_scenario_with_two_workers_and_a_recording(tmp_
     assert result.exit_code == 0, result.output
     assert "Table 4.1" in result.output
     seed = out / "tiny" / "seed-2"
-    for name in ("rvr0/map.yaml", "rvr0/map.png", "rvr0/global_map.pgm", "rvr1/trajectory.tum", "rvr1/truth.tum", "rvr0/summary.json",
+    for name in ("rvr0/map.yaml", "rvr0/map.png", "rvr0/global_map.1.pgm", "rvr1/trajectory.tum", "rvr1/truth.tum", "rvr0/summary.json",
                  "merged_local.yaml", "figures/merged_local.png", "measures.json"):
         assert (seed / name).exists(), name
     assert (out / "tables.md").exists() and (out / "tables.csv").exists()
-    again = runner.invoke(app, ["sim", str(run_file), "--seeds", "2", "--out", str(tmp_path / "again")])
+    again = runner.invoke(app, ["sim", str(run_file), "--seeds", "2", "--out", str(tmp_path / "again"), "--animate"])
     first = json.loads((seed / "measures.json").read_text())
     second = json.loads((tmp_path / "again" / "tiny" / "seed-2" / "measures.json").read_text())
-    assert again.exit_code == 0 and first["robots"] == second["robots"]  # same seed, same numbers
+    assert again.exit_code == 0 and first["robots"] == second["robots"]  # same seed, same numbers (animated or not)
+    figures = {p.name for p in (tmp_path / "again" / "tiny" / "seed-2" / "figures").iterdir()}
+    assert {"animation.gif", "timeline.png", "truth.png", "rvr0_local_map.png", "rvr1_global_map.png"} <= figures
     swarm = runner.invoke(app, ["swarm", str(rec / "tiny" / "seed-1" / "bag"), "--scenario", str(run_file), "--out", str(tmp_path / "sw")])
     assert swarm.exit_code == 0, swarm.output
     assert "rvr1: 80 scans" in swarm.output

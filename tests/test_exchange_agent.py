@@ -213,6 +213,9 @@ def test_own_unknown_far_and_poseless_messages_are_ignored_with_their_reason():
     assert dict(stats.ignored) == {"own_id": 1, "unknown_id": 1, "too_far": 1, "no_pose": 1}
     assert stats.considered == 0 and stats.decisions == []
     assert stats.per_source[3].received == 1 and stats.per_source[3].ignored["too_far"] == 1
+    assert sorted((i.source, i.reason, i.stamp) for i in stats.ignored_messages) == [
+        (0, "own_id", 1.0), (3, "too_far", 1.0), (4, "no_pose", 1.0), (7, "unknown_id", 1.0)
+    ]  # each with the stamp and source it came with, for the exchange timeline
     assert stats.decode_errors["truncated"] == 1
     # the same map from a robot in range is then the first accepted one
     peers[2].send(2.0, image)

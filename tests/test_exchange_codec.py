@@ -120,7 +120,7 @@ def test_replayed_and_older_sequence_numbers_are_refused():
     assert _reason(second, tracker=tracker) == "replayed"
 
 
-def test_a_restarted_sender_is_accepted_and_its_old_session_retired():
+def test_a_restarted_sender_is_accepted_and_its_earlier_epoch_refused():
     tracker = SequenceTracker()
     old = [encode(_map_message(seq=s, session=100)) for s in range(3)]
     decode(old[0], tracker=tracker)

@@ -115,6 +115,18 @@ def test_rmsd_equals_sewar_rmse_on_aligned_inputs(seed):
     assert rmsd(MapImage(a, 0.05, 0.0, 0.0), MapImage(b, 0.05, 0.0, 0.0)) == pytest.approx(rmse(a, b), rel=1e-12)
 
 
+@pytest.mark.parametrize("shape", [(1, 1), (1, 9), (7, 1), (2, 3), (64, 48), (301, 211)])
+def test_the_fast_median_is_skimages_disk_1_median_cell_for_cell(shape):
+    from skimage.filters import median
+    from skimage.morphology import disk
+
+    from exchange.merge import median_disk1
+
+    rng = np.random.default_rng(sum(shape))
+    for image in (rng.integers(0, 256, shape, dtype=np.uint8), _trinary(rng, shape)):
+        np.testing.assert_array_equal(median_disk1(image), median(image, disk(1)))
+
+
 def _room(origin_x, origin_y, height=40, width=40, resolution=0.05):
     return MapImage(np.full((height, width), FREE, np.uint8), resolution, origin_x, origin_y)
 

@@ -74,8 +74,8 @@ def test_bytes_reach_other_sessions_only():
     a, b = _loopback(1, port, listen=True), _loopback(2, port, listen=False)
     try:
         got_a, got_b = [], []
-        a.subscribe(lambda d: got_a.append(("map", d)), lambda d: got_a.append(("pose", d)))
-        b.subscribe(lambda d: got_b.append(("map", d)), lambda d: got_b.append(("pose", d)))
+        a.subscribe(lambda d, sender: got_a.append(("map", d)), lambda d, sender: got_a.append(("pose", d)))
+        b.subscribe(lambda d, sender: got_b.append(("map", d)), lambda d, sender: got_b.append(("pose", d)))
         assert _wait_for(lambda: got_a, publish=lambda: b.publish_pose(b"p", 0.0))
         b.publish_map(b"m", 0.0)
         assert _wait_for(lambda: ("map", b"m") in got_a)

@@ -2,6 +2,7 @@ import cv2
 import numpy as np
 
 from occupancy.map_image import FREE, OCCUPIED, UNKNOWN, MapImage
+from occupancy.render import FIGURE_LONG_SIDE
 from sim.consensus import equal_merge, free_agreement
 from sim.figures import (
     PALETTE,
@@ -11,9 +12,14 @@ from sim.figures import (
     global_figure,
 )
 
-#: Figure layout (``with_legend``): the map, enlarged SCALE times, sits below a TITLE_H-pixel title band,
-#: flush with the left edge; the legend is to its right.
-SCALE, TITLE_H = 3, 30
+#: Figure layout (``with_legend``): the map, enlarged by the smallest whole factor that makes its long side
+#: at least FIGURE_LONG_SIDE pixels, sits below a TITLE_H-pixel title band, flush with the left edge; the
+#: legend is to its right.
+TITLE_H = 30
+
+
+def _scale(rows, cols):
+    return -(-FIGURE_LONG_SIDE // max(rows, cols))
 LEGEND_ORDER = ["orange", "coral", "light purple", "eggplant", "dark blue", "black"]
 
 
@@ -49,9 +55,9 @@ def _read(path):
     return image
 
 
-def _cell_pixel(figure, row, col):
-    """BGR of the figure at the centre of map cell (row, col)."""
-    return tuple(int(v) for v in figure[TITLE_H + SCALE * row + SCALE // 2, SCALE * col + SCALE // 2])
+def _cell_pixel(figure, row, col, scale):
+    """BGR of the figure at the centre of map cell (row, col), cells ``scale`` pixels wide."""
+    return tuple(int(v) for v in figure[TITLE_H + scale * row + scale // 2, scale * col + scale // 2])
 
 
 def _fill(m, x0, x1, y0, y1, value):
@@ -96,23 +102,25 @@ def _five_robot_maps():
 def test_consensus_figure_shows_the_agreement_in_the_thesis_colours(tmp_path):
     figure = _read(consensus_figure(_five_robot_maps(), tmp_path / "consensus.png", title="five robots"))
     rows, cols = 10, 30  # the union canvas, in cells
-    assert figure.shape[0] >= TITLE_H + SCALE * rows
-    assert figure.shape[1] > SCALE * cols + 100  # room for the legend labels
+    scale = _scale(rows, cols)
+    assert scale * cols >= FIGURE_LONG_SIDE and scale * (cols - 1) < FIGURE_LONG_SIDE
+    assert figure.shape[0] >= TITLE_H + scale * rows
+    assert figure.shape[1] > scale * cols + 100  # room for the legend labels
     by_agreement = ["dark blue", "eggplant", "light purple", "coral", "orange"]  # free in 1, 2, 3, 4, 5
     for band, name in enumerate(by_agreement):
         centre = 6 * band + 3
-        assert _cell_pixel(figure, 6, centre) == PALETTE[name], f"band {band}, low half"
-        assert _cell_pixel(figure, 8, centre - 2) == PALETTE[name], f"band {band}, low half"
-    assert _cell_pixel(figure, 5, 21) == PALETTE["coral"]  # the thesis' size-3 median fills the hole
+        assert _cell_pixel(figure, 6, centre, scale) == PALETTE[name], f"band {band}, low half"
+        assert _cell_pixel(figure, 8, centre - 2, scale) == PALETTE[name], f"band {band}, low half"
+    assert _cell_pixel(figure, 5, 21, scale) == PALETTE["coral"]  # the thesis' size-3 median fills the hole
     # top (max-y) rows: band 0 unexplored by its only robot, band 4 a wall for all: both free in none
-    assert _cell_pixel(figure, 1, 3) == PALETTE["black"]
-    assert _cell_pixel(figure, 1, 27) == PALETTE["black"]
-    assert [_cell_pixel(figure, 1, 6 * band + 3) for band in (1, 2, 3)] == [PALETTE[n] for n in by_agreement[1:4]]
+    assert _cell_pixel(figure, 1, 3, scale) == PALETTE["black"]
+    assert _cell_pixel(figure, 1, 27, scale) == PALETTE["black"]
+    assert [_cell_pixel(figure, 1, 6 * band + 3, scale) for band in (1, 2, 3)] == [PALETTE[n] for n in by_agreement[1:4]]
     # the map area uses the palette only, and every one of its colours
-    map_area = figure[TITLE_H : TITLE_H + SCALE * rows, : SCALE * cols].reshape(-1, 3)
+    map_area = figure[TITLE_H : TITLE_H + scale * rows, : scale * cols].reshape(-1, 3)
     assert {tuple(int(v) for v in c) for c in np.unique(map_area, axis=0)} == {PALETTE[n] for n in LEGEND_ORDER}
     assert (figure[:TITLE_H] < 100).all(axis=2).any()  # a title in black text above the map
-    _assert_legend(figure, SCALE * cols)
+    _assert_legend(figure, scale * cols)
 
 
 GREY_BANDS = [  # grey level, its colour (thesis: 240-255 orange; 205 and below black)
@@ -129,12 +137,13 @@ def test_global_figure_colours_every_cell_by_its_grey_band(tmp_path):
     global_map = MapImage(pixels, 0.05, -1.0, 2.0)
     figure = _read(global_figure(global_map, tmp_path / "nested" / "global.png"))
     width = pixels.shape[1]
+    scale = _scale(height, width)
     # the map is taller than the legend: the figure is the title band plus the enlarged map
-    assert figure.shape[0] == TITLE_H + SCALE * height
-    assert figure.shape[1] > SCALE * width + 100
+    assert figure.shape[0] == TITLE_H + scale * height
+    assert figure.shape[1] > scale * width + 100
     colour_of = dict(GREY_BANDS)
     expected = np.array([[PALETTE[colour_of[v]] for v in row] for row in pixels], np.uint8)
-    expected = expected.repeat(SCALE, axis=0).repeat(SCALE, axis=1)
-    np.testing.assert_array_equal(figure[TITLE_H : TITLE_H + SCALE * height, : SCALE * width], expected)
-    assert _cell_pixel(figure, 0, 0) == PALETTE["black"] and _cell_pixel(figure, height - 1, 0) == PALETTE["orange"]
-    _assert_legend(figure, SCALE * width)
+    expected = expected.repeat(scale, axis=0).repeat(scale, axis=1)
+    np.testing.assert_array_equal(figure[TITLE_H : TITLE_H + scale * height, : scale * width], expected)
+    assert _cell_pixel(figure, 0, 0, scale) == PALETTE["black"] and _cell_pixel(figure, height - 1, 0, scale) == PALETTE["orange"]
+    _assert_legend(figure, scale * width)

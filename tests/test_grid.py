@@ -218,10 +218,10 @@ def test_map_server_files_round_trip(tmp_path, room_map):
     yaml_path = room_map.save(tmp_path / "map.yaml")
     meta = yaml.safe_load(yaml_path.read_text())
     assert set(meta) == {"image", "mode", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"}
-    assert meta["mode"] == "trinary" and meta["negate"] == 0 and meta["image"] == "map.pgm"
+    assert meta["mode"] == "trinary" and meta["negate"] == 0 and meta["image"] == "map.1.pgm"
     assert meta["occupied_thresh"] == 0.65 and meta["free_thresh"] == 0.196
     assert meta["origin"] == pytest.approx([room_map.origin_x, room_map.origin_y, 0.0])
-    assert (tmp_path / "map.pgm").read_bytes().startswith(b"P5")
+    assert (tmp_path / "map.1.pgm").read_bytes().startswith(b"P5")
     loaded = MapImage.load(yaml_path)
     assert np.array_equal(loaded.pixels, room_map.pixels)
     assert loaded.resolution == room_map.resolution

@@ -1,19 +1,25 @@
-"""Loop-closure verification: plain closures, and far-off ones held back until confirmed."""
+"""Loop-closure verification: plain closures, searched ones held back until an independent match agrees,
+windows from the marginal covariance, and the ambiguity test in a corridor."""
 
 import math
 
 import numpy as np
 
 from common.types import Pose2
-from graphslam.loop_closure import LoopCloser, LoopClosureConfig
+from graphslam.backend import BackendConfig, PoseGraph
+from graphslam.loop_closure import LoopCloser, LoopClosureConfig, window
 from graphslam.registration import voxel_downsample
-from tests.synthetic import loop_path, scan_at
+from tests.synthetic import cast, loop_path, scan_at
+
+TIGHT = np.diag([0.02**2, 0.02**2, 0.01**2])  # a pose the graph is sure of: small windows
+LOOSE = np.diag([0.5**2, 0.5**2, 0.3**2])  # after a long unclosed stretch
+SEARCH = LoopClosureConfig(check_every=1, search_every=1)
 
 
-def setup(n_first: int = 100):
+def setup():
     """Keyframes along two rounds of the loop path; poses of the second round are given by the test."""
     truth = loop_path(steps=100)[:-1]
-    path = truth + truth  # second round revisits every place
+    path = truth + truth  # the second round revisits every place
     points = [voxel_downsample(scan_at(p, 0.0).points(), 0.05) for p in path]
     travel = np.concatenate(([0.0], np.cumsum([a.distance(b) for a, b in zip(path[:-1], path[1:])])))
     return path, points, travel
@@ -23,53 +29,107 @@ def as_rows(poses):
     return np.array([(p.x, p.y, p.theta) for p in poses])
 
 
+def drifted(path, drift: Pose2, start: int = 100):
+    return list(path[:start]) + [p.compose(drift) for p in path[start:]]
+
+
+def test_the_window_follows_the_marginal_covariance():
+    config = LoopClosureConfig()
+    assert window(TIGHT, 0.0, config) == (0.5, 0.1)  # clipped to the least windows
+    t, r = window(LOOSE, 1.0, config)
+    assert t == 1.5 and r == 0.7  # 3 sigma of 0.5 m; 3 x 0.3 rad clipped to 0.7
+    assert window(np.diag([4.0**2, 0.1**2, 0.01]), math.pi / 2, config)[0] == 6.0  # the x axis turned onto y, clipped
+
+
 def test_plain_closure_on_a_slightly_drifted_revisit():
     path, points, travel = setup()
-    closer = LoopCloser(LoopClosureConfig(), submap_radius=60.0)
+    closer = LoopCloser(LoopClosureConfig())
     estimate = list(path)
     k = 130
     estimate[k] = path[k].compose(Pose2(0.15, -0.1, 0.04))
-    closures = closer.close(k, points[k], travel, points, as_rows(estimate))
-    assert closures and not closures[0].confirmed
+    closures = closer.close(k, points[k], travel, points, as_rows(estimate), TIGHT)
+    assert closures and not closures[0].searched
     c = closures[0]
     assert c.candidate < 100 and c.alignment.pose.distance(path[k]) < 0.03
 
 
-def test_far_off_closure_is_held_back_then_confirmed():
+def test_far_off_closure_is_held_back_until_an_independent_match_agrees():
     path, points, travel = setup()
-    # a short loop with a large drift: widen the drift bound accordingly
-    closer = LoopCloser(LoopClosureConfig(check_every=1, drift_per_metre=(0.1, 0.05)), submap_radius=60.0)
-    drift = Pose2(0.8, -0.5, 0.6)  # beyond ICP's basin: found only by the coarse search
-    estimate = list(path[:100]) + [p.compose(drift) for p in path[100:]]
-    first = closer.close(130, points[130], travel, points, as_rows(estimate))
-    assert first == [] and closer._pending is not None
-    second = closer.close(131, points[131], travel, points, as_rows(estimate))
-    assert len(second) == 2 and all(c.confirmed for c in second)
-    assert {c.keyframe for c in second} == {130, 131}
+    closer = LoopCloser(SEARCH)
+    estimate = drifted(path, Pose2(0.8, -0.5, 0.6))  # beyond ICP's basin: only the correlative search finds it
+    assert closer.close(130, points[130], travel, points, as_rows(estimate), LOOSE) == []
+    assert closer._pending is not None and closer._pending.keyframe == 130
+    second = closer.close(131, points[131], travel, points, as_rows(estimate), LOOSE)
+    assert [c.keyframe for c in second] == [130, 131] and all(c.searched for c in second)
     for c in second:
         assert c.alignment.pose.distance(path[c.keyframe]) < 0.05
         assert abs(math.remainder(c.alignment.pose.theta - path[c.keyframe].theta, 2 * math.pi)) < 0.02
 
 
-def test_drift_bound_refuses_implausible_corrections():
-    """The same revisit after a short path: a 0.6 rad heading error is not searched for."""
+def test_a_tight_covariance_does_not_search_for_an_implausible_correction():
     path, points, travel = setup()
-    closer = LoopCloser(LoopClosureConfig(check_every=1), submap_radius=60.0)
-    estimate = list(path[:100]) + [p.compose(Pose2(0.8, -0.5, 0.6)) for p in path[100:]]
-    assert closer.close(130, points[130], travel, points, as_rows(estimate)) == []
+    closer = LoopCloser(SEARCH)
+    estimate = drifted(path, Pose2(0.8, -0.5, 0.6))
+    assert closer.close(130, points[130], travel, points, as_rows(estimate), TIGHT) == []
     assert closer._pending is None
 
 
-def test_unconfirmed_far_off_closure_expires():
+def test_a_wrong_claim_is_never_added_and_the_right_pair_keeps_full_weight():
+    """A searched closure that no later match confirms never reaches the graph (it expires); two that agree
+    are added, and after optimisation their robust kernel leaves them at (almost) full weight."""
     path, points, travel = setup()
-    cfg = LoopClosureConfig(check_every=1, confirm_within=2, drift_per_metre=(0.1, 0.05))
-    closer = LoopCloser(cfg, submap_radius=60.0)
-    estimate = list(path[:100]) + [p.compose(Pose2(0.8, -0.5, 0.6)) for p in path[100:]]
-    assert closer.close(130, points[130], travel, points, as_rows(estimate)) == []
-    rejected = closer.rejected
-    # the next keyframes see a different place (no candidates): the pending closure expires
+    closer = LoopCloser(SEARCH.model_copy(update={"confirm_within": 2}))
+    estimate = drifted(path, Pose2(0.8, -0.5, 0.6))
+    assert closer.close(130, points[130], travel, points, as_rows(estimate), LOOSE) == []
     far = list(estimate)
-    for k in (131, 132, 133):
+    for k in (131, 132, 133):  # the next keyframes see no candidate: the claim expires unconfirmed
         far[k] = Pose2(50.0, 50.0, 0.0)
-        closer.close(k, points[k], travel, points, as_rows(far))
-    assert closer._pending is None and closer.rejected == rejected + 1
+        assert closer.close(k, points[k], travel, points, as_rows(far), LOOSE) == []
+    assert closer._pending is None and closer.unconfirmed == 1
+
+    assert closer.close(140, points[140], travel, points, as_rows(estimate), LOOSE) == []
+    pair = closer.close(141, points[141], travel, points, as_rows(estimate), LOOSE)
+    assert len(pair) == 2
+    graph = PoseGraph(BackendConfig())
+    for k, pose in enumerate(estimate[:142]):
+        graph.add_pose(k, pose, prior=k == 0)
+        if k:
+            graph.add_odometry(k - 1, k, path[k - 1].between(path[k]))
+    for c in pair:
+        graph.add_loop_closure(c.candidate, c.keyframe, path[c.candidate].between(c.alignment.pose), c.alignment.information)
+    graph.optimise_batch()
+    poses = graph.poses()
+    width = BackendConfig().robust_kernel_width
+    for c in graph.constraints:
+        if c.kind != "loop_closure":
+            continue
+        e = np.array(poses[c.i].between(poses[c.j]).between(c.motion).matrix()[:2, 2].tolist() + [0.0])
+        e[2] = math.remainder(c.motion.theta - poses[c.i].between(poses[c.j]).theta, 2 * math.pi)
+        weight = 1.0 / (1.0 + float(e @ c.information @ e) / width**2)  # the Cauchy kernel's weight
+        assert weight > 0.9
+
+
+def test_a_corridor_revisit_far_off_along_the_axis_is_refused_as_ambiguous():
+    walls = np.array([(-40.0, -1.0, 40.0, -1.0), (-40.0, 1.0, 40.0, 1.0)])
+    angles = -math.pi + 2 * math.pi / 360 * np.arange(360)
+
+    def corridor_points(pose: Pose2) -> np.ndarray:
+        r = cast(pose, angles, walls, max_range=8.0)
+        ok = np.isfinite(r)
+        return voxel_downsample(np.column_stack((r[ok] * np.cos(angles[ok]), r[ok] * np.sin(angles[ok]))), 0.05)
+
+    first = [Pose2(-20.0 + 0.5 * i, 0.0, 0.0) for i in range(60)]  # along the corridor, then back
+    back = [Pose2(10.0 - 0.5 * i, 0.0, math.pi) for i in range(40)]
+    path = first + back
+    points = [corridor_points(p) for p in path]
+    travel = np.concatenate(([0.0], np.cumsum([a.distance(b) for a, b in zip(path[:-1], path[1:])])))
+    estimate = list(path[:60]) + [p.compose(Pose2(1.5, 0.0, 0.0)) for p in path[60:]]  # 1.5 m off along the axis
+    closer = LoopCloser(SEARCH.model_copy(update={"small_correction": (0.0, 0.0)}))  # the search alone
+    for k in range(80, 84):
+        assert closer.close(k, points[k], travel, points, as_rows(estimate), LOOSE) == []
+    assert closer.ambiguous >= 1 and closer._pending is None
+    # ICP from the estimate stays where it starts: such a plain closure may stand, but says nothing along the axis
+    plain = LoopCloser(LoopClosureConfig()).close(80, points[80], travel, points, as_rows(estimate), LOOSE)
+    for c in plain:
+        along, across = np.linalg.eigvalsh(c.alignment.information[:2, :2])
+        assert along < 1e-6 * across

@@ -39,5 +39,5 @@ def test_graphslam_map_replays_a_recorded_carmen_log_and_bag(tmp_path):
     bag_config = MapConfig(initial_pose=pose, reader=ReaderConfig(scan_topic="/rvr0/scan", odom_topic="/rvr0/odom"))
     summary = map_log(rec / "bag", tmp_path / "map_bag", bag_config, progress=False)
     assert summary["reader"]["scans"] == 60 and summary["reader"]["odometry"] == 60
-    assert (tmp_path / "map_bag" / "map.pgm").exists()
+    assert (tmp_path / "map_bag" / "map.1.pgm").exists()
     assert (rec / "initial_poses.yaml").read_text().startswith("rvr0:")

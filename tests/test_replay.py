@@ -26,7 +26,7 @@ def test_swarm_replay_of_one_bag_with_per_robot_topics_exchanges_maps(recording,
     assert list(robots) == ["rvr0", "rvr1"]
     assert all(r["scans"] == 200 for r in robots.values())
     assert sum(r["protocol"]["accepted"] for r in robots.values()) >= 1
-    assert (tmp_path / "out" / "rvr1" / "global_map.pgm").exists()
+    assert (tmp_path / "out" / "rvr1" / "global_map.1.pgm").exists()
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["robots"]["rvr0"]["scans"] == 200
 
 

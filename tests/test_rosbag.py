@@ -303,6 +303,16 @@ def test_tf_chain_composes_only_the_wanted_pair():
     assert chain.update(m.tf(3.0, [("map", "odom", Pose2(0, 0, 0))]).transforms) is None
 
 
+def test_tf_chain_follows_the_robots_own_namespaced_frames_only():
+    """REP 105 per-robot frames: for robot rvr1, rvr1/odom → rvr1/base_link is its odom → base_link."""
+    m = Messages(False)
+    chain = TfChain("odom", "base_link", namespace="rvr1")
+    assert chain.update(m.tf(1.0, [("rvr0/odom", "rvr0/base_link", Pose2(9, 9, 0))]).transforms) is None
+    stamp, pose = chain.update(m.tf(2.0, [("rvr1/odom", "rvr1/base_link", Pose2(1, 2, 0.5))]).transforms)
+    assert stamp == 2.0
+    assert_pose(pose, Pose2(1, 2, 0.5))
+
+
 @pytest.mark.parametrize(
     ("content", "expected"),
     [

@@ -12,7 +12,6 @@ import io
 import json
 import math
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -36,6 +35,14 @@ from hardware.supervision import Backoff, DeviceLink
 from node.config import NodeConfig
 from node.outputs import write_robot
 from occupancy import FREE, OCCUPIED, UNKNOWN, MapImage
+from tests.robot_harness import (
+    deviceless_config,
+    free_port,
+    graphslam,
+    read_summary,
+    robot_config,
+    wait_for,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "hardware" / "examples"
@@ -216,8 +223,8 @@ def test_a_robot_writes_map_server_maps_with_renderings_the_trajectory_and_its_s
     assert (tmp_path / "global_map.png").stat().st_size > 0 and (tmp_path / "map.png").stat().st_size > 0
     assert len(read_tum(tmp_path / "trajectory.tum")[0]) == 1
     assert json.loads((tmp_path / "summary.json").read_text()) == {"saves": 2}
-    assert sorted(p.name for p in tmp_path.iterdir()) == [  # no staged leftovers
-        "global_map.pgm", "global_map.png", "global_map.yaml", "map.pgm", "map.png", "map.yaml",
+    assert sorted(p.name for p in tmp_path.iterdir()) == [  # no staged leftovers; each save a new image version
+        "global_map.1.pgm", "global_map.2.pgm", "global_map.png", "global_map.yaml", "map.1.pgm", "map.png", "map.yaml",
         "summary.json", "trajectory.tum",
     ]
 
@@ -245,59 +252,6 @@ def _distance_to_segments(points: np.ndarray, segments: np.ndarray) -> np.ndarra
     return np.linalg.norm(points[:, None] - (a + t[..., None] * (b - a)), axis=-1).min(axis=1)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _robot_config(tmp_path: Path, robot_id: int, pose: Pose2, ports: list[int]) -> Path:
-    peer = 1 - robot_id
-    config = {
-        "robot": {"id": robot_id, "initial_pose": [pose.x, pose.y, pose.theta]},
-        "lidar": {"port": str(tmp_path / f"x4-{robot_id}"), "motor_spinup_s": 0.0},
-        "rvr": {"port": str(tmp_path / f"rvr-{robot_id}"), "wake_delay_s": 0.1},
-        "camera": {"mode": "always", "detect_interval_s": 1.0},
-        "grid": {"max_usable_range": 0.4},  # the thesis' maxUrange
-        # the fake robots drive in two copies of one room and never meet: let every map through the distance rule
-        "protocol": {"swarm_id": "e2e", "swarm_ids": [0, 1], "max_distance": 20.0},
-        "zenoh": {
-            "listen": [f"tcp/127.0.0.1:{ports[robot_id]}"],
-            "endpoints": [f"tcp/127.0.0.1:{ports[peer]}"],
-            "multicast_scouting": False,
-        },
-        "behaviour": {"seed": robot_id},
-        "reconnect": {"initial_s": 0.25, "max_s": 1.0},
-        "output": {"directory": str(tmp_path / f"out{robot_id}"), "save_interval_s": 1.0},
-    }
-    path = tmp_path / f"robot{robot_id}.yaml"
-    path.write_text(yaml.safe_dump(config))
-    return path
-
-
-def _graphslam(log: Path, *args: str) -> subprocess.Popen:
-    """`graphslam ARGS` in a subprocess; stdout to ``log``.out, stderr to ``log``.err (a pipe could fill up)."""
-    code = "from cli.app import app; app()"
-    with open(log.with_suffix(".out"), "w") as out, open(log.with_suffix(".err"), "w") as err:
-        return subprocess.Popen([sys.executable, "-c", code, *args], cwd=ROOT, stdout=out, stderr=err)
-
-
-def _stats(out: Path) -> dict:
-    return json.loads((out / "summary.json").read_text())
-
-
-def _wait_for(condition, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            if condition():
-                return
-        except (OSError, ValueError, KeyError):  # a file not written yet
-            pass
-        time.sleep(0.2)
-    raise AssertionError("condition not met in time")
-
-
 @pytest.mark.slow  # about 28 s of real time
 def test_two_robots_drive_map_exchange_and_survive_an_unplugged_lidar(tmp_path):
     starts = [Pose2(2.0, -1.2, 0.0), Pose2(-2.0, 1.2, math.pi)]  # 1 m from a wall, facing it
@@ -307,25 +261,26 @@ def test_two_robots_drive_map_exchange_and_survive_an_unplugged_lidar(tmp_path):
     ]
     for robot in robots:
         robot.start()
-    ports = [_free_port(), _free_port()]
+    ports = [free_port(), free_port()]
     outs = [tmp_path / "out0", tmp_path / "out1"]
-    configs = [_robot_config(tmp_path, i, p, ports) for i, p in enumerate(starts)]
+    configs = [robot_config(tmp_path, i, p, ports) for i, p in enumerate(starts)]
     logs = [tmp_path / "robot0.log", tmp_path / "robot1.log"]
-    procs = [_graphslam(logs[0], "robot", "--config", str(configs[0]), "--duration", "24"),
-             _graphslam(logs[1], "robot", "--config", str(configs[1]))]  # robot 1 is stopped by SIGTERM
+    procs = [graphslam(logs[0], "robot", "--config", str(configs[0]), "--duration", "24"),
+             graphslam(logs[1], "robot", "--config", str(configs[1]))]  # robot 1 is stopped by SIGTERM
     try:
-        _wait_for(lambda: _stats(outs[0])["runtime"]["scans"] >= 30 and _stats(outs[1])["runtime"]["scans"] >= 30, 20)
+        wait_for(lambda: all(read_summary(out)["runtime"]["scans"] >= 30 for out in outs), 20)
         robots[0].x4.unplug()
         robots[1].rvr.sleep()  # streaming stops: the runtime must notice and wake it again
-        _wait_for(lambda: not _stats(outs[0])["devices"]["lidar"]["up"], 5)
-        scans_while_down = _stats(outs[0])["runtime"]["scans"]
-        for name in ("map.yaml", "map.pgm", "global_map.yaml", "global_map.pgm", "trajectory.tum"):
+        wait_for(lambda: not read_summary(outs[0])["devices"]["lidar"]["up"], 5)
+        scans_while_down = read_summary(outs[0])["runtime"]["scans"]
+        for name in ("map.yaml", "global_map.yaml", "trajectory.tum"):
             assert (outs[0] / name).stat().st_size > 0  # the map survives the unplugged lidar
+        assert MapImage.load(outs[0] / "map.yaml").pixels.size and MapImage.load(outs[0] / "global_map.yaml").pixels.size
         time.sleep(1.5)
-        assert _stats(outs[0])["runtime"]["scans"] == scans_while_down
+        assert read_summary(outs[0])["runtime"]["scans"] == scans_while_down
         robots[0].x4.replug()
-        _wait_for(lambda: _stats(outs[0])["runtime"]["scans"] > scans_while_down + 20, 10)
-        _wait_for(lambda: _stats(outs[1])["devices"]["rvr"]["sessions"] >= 2, 10)
+        wait_for(lambda: read_summary(outs[0])["runtime"]["scans"] > scans_while_down + 20, 10)
+        wait_for(lambda: read_summary(outs[1])["devices"]["rvr"]["sessions"] >= 2, 10)
         assert procs[0].wait(timeout=30) == 0, logs[0].with_suffix(".err").read_text()
         procs[1].send_signal(signal.SIGTERM)
         assert procs[1].wait(timeout=30) == 0, logs[1].with_suffix(".err").read_text()
@@ -338,7 +293,7 @@ def test_two_robots_drive_map_exchange_and_survive_an_unplugged_lidar(tmp_path):
 
     assert "robot 0:" in logs[0].with_suffix(".out").read_text()
     assert "keyframes" in logs[0].with_suffix(".err").read_text()  # the status line, a line every few seconds off a terminal
-    final = [_stats(out) for out in outs]
+    final = [read_summary(out) for out in outs]
     lidar0 = final[0]["devices"]["lidar"]
     assert lidar0["sessions"] >= 2 and lidar0["failures"] >= 1
     for i, (stats, robot, start) in enumerate(zip(final, robots, starts)):
@@ -367,24 +322,11 @@ def test_two_robots_drive_map_exchange_and_survive_an_unplugged_lidar(tmp_path):
         assert glob.pixels.shape != local.pixels.shape or not np.array_equal(glob.pixels, local.pixels)
 
 
-def _deviceless_config(tmp_path: Path, **sections) -> RobotConfig:
-    """A robot whose lidar and RVR ports do not exist."""
-    return RobotConfig.model_validate({
-        "robot": {"id": 0, "initial_pose": [0.5, 0.5, 0.0]},
-        "lidar": {"port": str(tmp_path / "no-x4")},
-        "rvr": {"port": str(tmp_path / "no-rvr")},
-        "protocol": {"swarm_ids": [0, 1], "map_update_interval": 0.01},
-        "reconnect": {"initial_s": 0.05, "max_s": 0.2},
-        "output": {"directory": str(tmp_path / "out")},
-        **sections,
-    })
-
-
 def test_a_robot_whose_slam_never_started_still_relays_received_maps(tmp_path):
     from exchange import AgentConfig, InProcessBus, SwarmAgent
 
     bus = InProcessBus()
-    runtime = RobotRuntime(_deviceless_config(tmp_path, camera={"mode": "always", "detect_interval_s": 0.01}),
+    runtime = RobotRuntime(deviceless_config(tmp_path, camera={"mode": "always", "detect_interval_s": 0.01}),
                            transport=bus.endpoint(0))
     peer = SwarmAgent(1, AgentConfig(swarm_ids=[0, 1]), bus.endpoint(1))
     pixels = np.full((20, 20), FREE, np.uint8)
@@ -414,7 +356,7 @@ def test_a_robot_whose_slam_never_started_still_relays_received_maps(tmp_path):
 def test_missing_devices_are_retried_while_the_robot_keeps_running(tmp_path):
     from exchange import InProcessBus
 
-    runtime = RobotRuntime(_deviceless_config(tmp_path, camera={"mode": "oakd"}), transport=InProcessBus().endpoint(0))
+    runtime = RobotRuntime(deviceless_config(tmp_path, camera={"mode": "oakd"}), transport=InProcessBus().endpoint(0))
     stats = runtime.run(duration_s=1.5, status_stream=io.StringIO())
     devices = stats["devices"]
     for name in ("lidar", "rvr", "camera"):

@@ -1,10 +1,11 @@
 import math
 
 import numpy as np
+import pytest
 
 from common.types import Odometry, Pose2, Scan
 from graphslam.slam import GraphSlam, SlamConfig
-from tests.synthetic import drifting_odometry, loop_path, stream
+from tests.synthetic import drifting_odometry, loop_path, scan_at, stream
 
 
 def run(items, config=None, initial_pose=None):
@@ -66,3 +67,45 @@ def test_bad_scans_are_dropped_or_survived():
     assert dropped == 1 and slam.counts["scans_out_of_order"] == 1
     assert slam.counts["registration_fallbacks"] >= 1  # the all-NaN scan fell back to odometry
     assert slam.pose.distance(truth[-1]) < 0.05
+
+
+@pytest.mark.parametrize("odometry_error_deg, rescued", [(15.0, False), (18.0, True)])
+def test_a_fast_in_place_turn_with_odometry_degrees_off_is_recovered(odometry_error_deg, rescued):
+    """A 90° in-place turn that the wheels report short: ICP recovers 15°; from 18° on it settles wrongly
+    and the correlative rescue finds the turn."""
+    start = Pose2(-1.0, -0.5, 0.2)
+    turned = Pose2(start.x, start.y, start.theta + math.pi / 2)
+    slam = GraphSlam(SlamConfig(), initial_pose=start)
+    slam.add_odometry(Odometry(100.0, Pose2(0.0, 0.0, 0.0)))
+    slam.add_scan(scan_at(start, 100.0))
+    slam.add_odometry(Odometry(100.5, Pose2(0.0, 0.0, math.radians(90.0 - odometry_error_deg))))
+    pose = slam.add_scan(scan_at(turned, 100.5))
+    assert abs(math.remainder(pose.theta - turned.theta, 2 * math.pi)) < math.radians(1.0)
+    assert pose.distance(turned) < 0.03
+    assert slam.counts["registration_fallbacks"] == 0 and slam.keyframes[-1].in_local_map
+    assert slam.counts["registration_rescues"] == int(rescued)
+
+
+def test_scan_match_information_is_consistent_with_the_real_error():
+    """chi² per degree of freedom of the scan-match factors against the truth: near 1 for calibrated
+    information (an overconfident point-to-point Hessian gives tens)."""
+    truth = loop_path(steps=120)
+    odom = drifting_odometry(truth, np.random.default_rng(1), bias=0.05, noise=0.02)
+    slam = run(stream(truth, odom, noise=0.01), initial_pose=truth[0])
+    by_stamp = {round(100.0 + i * 0.2, 3): t for i, t in enumerate(truth)}
+    chi2 = []
+    for c in slam.constraints:
+        if c.kind == "scan_match":
+            a, b = (by_stamp[round(slam.keyframes[i].stamp, 3)] for i in (c.i, c.j))
+            e = c.motion.between(a.between(b))
+            r = np.array([e.x, e.y, e.theta])
+            chi2.append(float(r @ c.information @ r) / 3.0)
+    assert len(chi2) > 30
+    assert 0.1 < np.mean(chi2) < 3.0
+
+
+def test_the_same_log_gives_the_same_trajectory_bit_for_bit():
+    truth = loop_path(steps=120)
+    odom = drifting_odometry(truth, np.random.default_rng(3), bias=0.05, noise=0.02)
+    first, again = (run(stream(truth, odom), initial_pose=truth[0]).trajectory() for _ in range(2))
+    assert [(s, p.x, p.y, p.theta) for s, p in first] == [(s, p.x, p.y, p.theta) for s, p in again]

@@ -14,6 +14,7 @@ from typing import Protocol
 from common.types import Odometry, Scan
 from graphslam.readers.carmen import FLASER_RANGE_MAX, CarmenReader
 from graphslam.readers.errors import LogError
+from graphslam.readers.limits import MAX_CHUNK_BYTES, MAX_LINE_BYTES
 from graphslam.readers.rosbag import ROS2_SUFFIXES, RosbagReader, ros1_bag_version
 
 __all__ = ["CarmenReader", "LogError", "LogReader", "RosbagReader", "open_log"]
@@ -45,17 +46,21 @@ def open_log(
     odom_frame: str = "odom",
     base_frame: str = "base_link",
     flaser_range_max: float = FLASER_RANGE_MAX,
+    max_line_bytes: int = MAX_LINE_BYTES,
+    max_chunk_bytes: int = MAX_CHUNK_BYTES,
 ) -> LogReader:
     """The reader for ``path``: a ROS 2 bag (directory, ``.db3``, ``.mcap``), a ROS 1 bag, or a CARMEN log.
 
     Topic and frame options apply to bags, ``flaser_range_max`` to CARMEN
-    FLASER lines. Raises ``LogError`` (one line) when the log cannot be read.
+    FLASER lines; longer CARMEN lines and larger inflated bag chunks than the
+    caps are skipped and counted. Raises ``LogError`` (one line) when the log cannot be read.
     """
     path = Path(path)
     if not path.exists():
         raise LogError(f"{path}: no such file or directory")
     bag_options = dict(
-        scan_topic=scan_topic, odom_topic=odom_topic, odom_frame=odom_frame, base_frame=base_frame
+        scan_topic=scan_topic, odom_topic=odom_topic, odom_frame=odom_frame, base_frame=base_frame,
+        max_chunk_bytes=max_chunk_bytes,
     )
     if path.is_dir():
         if not (path / "metadata.yaml").exists():
@@ -68,6 +73,6 @@ def open_log(
             return RosbagReader(path, **bag_options)
         if path.suffix == ".bag" or ros1_bag_version(path) is not None:
             return RosbagReader(path, **bag_options)
-        return CarmenReader(path, flaser_range_max=flaser_range_max)
+        return CarmenReader(path, flaser_range_max=flaser_range_max, max_line_bytes=max_line_bytes)
     except (PermissionError, IsADirectoryError) as err:
         raise LogError(f"{path}: {err.strerror}") from None

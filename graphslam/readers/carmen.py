@@ -34,6 +34,7 @@ import numpy as np
 
 from common.types import Odometry, Pose2, Scan, wrap_angle
 from graphslam.readers.errors import LogError
+from graphslam.readers.limits import MAX_LINE_BYTES, bounded_lines
 
 FLASER_RANGE_MAX = 80.0
 """FLASER lines do not state the laser's range limit; SICK logs code "no return" as 81.83 or 81.91."""
@@ -98,10 +99,10 @@ def _ranges(fields: list[str], start: int, n: int) -> np.ndarray:
     return ranges
 
 
-def _count(text: str) -> int:
+def _count(text: str, least: int = 1) -> int:
     n = int(text)
-    if n < 1:
-        raise ValueError("no readings")
+    if n < least:
+        raise ValueError("too few readings")
     return n
 
 
@@ -120,9 +121,15 @@ class _Record:
     scan: Scan | None
 
 
-def _records(lines: Iterable[str]) -> Iterator[list[str]]:
-    """The whitespace-split fields of every line that is neither blank nor a ``#`` comment."""
+def _records(lines: Iterable[str | None]) -> Iterator[list[str] | None]:
+    """The whitespace-split fields of every line that is neither blank nor a ``#`` comment.
+
+    ``None`` stands for a line over the length cap (see ``bounded_lines``).
+    """
     for line in lines:
+        if line is None:
+            yield None
+            continue
         fields = line.split()
         if fields and not fields[0].startswith("#"):
             yield fields
@@ -131,9 +138,12 @@ def _records(lines: Iterable[str]) -> Iterator[list[str]]:
 class CarmenReader:
     """Iterates a CARMEN log as ``Odometry`` and ``Scan`` items in time order."""
 
-    def __init__(self, path: str | Path, *, flaser_range_max: float = FLASER_RANGE_MAX) -> None:
+    def __init__(
+        self, path: str | Path, *, flaser_range_max: float = FLASER_RANGE_MAX, max_line_bytes: int = MAX_LINE_BYTES
+    ) -> None:
         self.path = Path(path)
         self.flaser_range_max = flaser_range_max
+        self.max_line_bytes = max_line_bytes
         survey = self._survey()
         if not survey.records:
             raise LogError(f"{self.path}: empty log (no records, only comments or blank lines)")
@@ -164,8 +174,10 @@ class CarmenReader:
     def _survey(self) -> _Survey:
         survey = _Survey()
         try:
-            with _open_text(self.path) as lines:
-                for fields in _records(lines):
+            with _open_text(self.path) as text:
+                for fields in _records(bounded_lines(text, self.max_line_bytes)):
+                    if fields is None:
+                        continue
                     kind = fields[0]
                     survey.records[kind] += 1
                     if kind in ("FLASER", "ROBOTLASER1") and kind not in survey.moving_laser_pose:
@@ -189,8 +201,11 @@ class CarmenReader:
         self.stats = stats
         last_stamp = -math.inf
         try:
-            with _open_text(self.path) as lines:
-                for fields in _records(lines):
+            with _open_text(self.path) as text:
+                for fields in _records(bounded_lines(text, self.max_line_bytes)):
+                    if fields is None:
+                        stats["overlong line"] += 1
+                        continue
                     kind = fields[0]
                     if kind != "ODOM" and kind not in LASER_RECORDS:
                         stats["unknown record" if _RECORD_NAME.fullmatch(kind) else "garbage line"] += 1
@@ -229,7 +244,7 @@ class CarmenReader:
             return _Record(_stamp(fields[7]), _pose(fields, 1), None)
         if kind == "FLASER":
             _need(fields, 2)
-            n = _count(fields[1])
+            n = _count(fields[1], least=2)  # one beam has no spacing to span the half circle with
             _need(fields, n + 9)
             stamp = _stamp(fields[n + 8])
             scan = Scan(

@@ -8,23 +8,21 @@ message definitions stored in the bag.
 
 from __future__ import annotations
 
-import bz2
 import io
 import re
 import struct
-import zlib
 from collections import Counter
 from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
-import lz4.frame
 from rosbags.highlevel import AnyReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.msg import normalize_msgtype
 
 from graphslam.readers.errors import LogError
+from graphslam.readers.limits import MAX_CHUNK_BYTES, OverCap, inflate
 
 UNDECODABLE = (AnyReaderError, SerdeError, ValueError, IndexError, KeyError, struct.error)
 """What deserialising one message can raise; such messages are counted and skipped."""
@@ -37,7 +35,8 @@ class Ros1Records:
     and message data records. Format 1.2: no chunks; message definition records
     and message data records that name their topic and type. Index records are
     stepped over by their entry count rather than their stated data length,
-    which is what is wrong in bags that trip index readers.
+    which is what is wrong in bags that trip index readers. A record or an
+    inflated chunk over ``max_chunk_bytes`` is skipped and counted.
     """
 
     OP_MSG_DEF = 1  # format 1.2
@@ -46,8 +45,9 @@ class Ros1Records:
     OP_CHUNK = 5
     OP_CONNECTION = 7
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> None:
         self.path = path
+        self.max_chunk_bytes = max_chunk_bytes
         self.version = ros1_bag_version(path)
         if self.version not in ("2.0", "1.2"):
             raise LogError(f"{path}: ROS bag format {self.version} is not supported (only 1.2 and 2.0)")
@@ -115,17 +115,20 @@ class Ros1Records:
         """Every record of the file, chunk contents inlined, as ``(op, header fields, data)``."""
         with self.path.open("rb") as f:
             f.readline()  # the version line
-            for op, header, data in _read_records(f, stats):
+            for op, header, data in _read_records(f, stats, self.max_chunk_bytes):
                 if op != self.OP_CHUNK:
                     yield op, header, data
                     continue
                 compression = header.get("compression", b"none").decode(errors="replace")
                 try:
-                    content = _decompress(compression, data)
-                except (OSError, ValueError, RuntimeError, EOFError, zlib.error):
+                    content = inflate(compression, data, self.max_chunk_bytes)
+                except OverCap:
+                    stats["oversized chunk"] += 1
+                    continue
+                except (OSError, ValueError, RuntimeError, EOFError):  # bz2, lz4: corrupt or cut
                     stats["unreadable chunk"] += 1
                     continue
-                yield from _read_records(io.BytesIO(content), stats)
+                yield from _read_records(io.BytesIO(content), stats, self.max_chunk_bytes)
 
 
 def ros1_bag_version(path: Path) -> str | None:
@@ -136,28 +139,39 @@ def ros1_bag_version(path: Path) -> str | None:
     return f"{int(match[1])}.{int(match[2])}" if match else None
 
 
-def _read_records(stream: BinaryIO, stats: Counter) -> Iterator[tuple[int, dict[str, bytes], bytes]]:
+def _read_records(stream: BinaryIO, stats: Counter, limit: int) -> Iterator[tuple[int, dict[str, bytes], bytes]]:
+    """The records from the stream's position on; one whose data is over ``limit`` bytes is stepped over."""
+    start = stream.tell()
+    end = stream.seek(0, io.SEEK_END)
+    stream.seek(start)
     while True:
         head = stream.read(4)
         if not head:
             return
         try:
-            header = _header_fields(_read_exactly(stream, _uint32(head)))
+            header = _header_fields(_read_exactly(stream, _uint32(head), end))
             op = header["op"][0]
-            length = _uint32(_read_exactly(stream, 4))
+            length = _uint32(_read_exactly(stream, 4, end))
             if op == Ros1Records.OP_INDEX_DATA and _uint32(header.get("ver", b"\0\0\0\0")) == 1:
                 entries = 12 * _uint32(header["count"])  # time (8 bytes) + offset (4) per message
                 if entries != length:
                     stats["damaged index record"] += 1
                 length = entries
-            data = _read_exactly(stream, length)
+            if length > limit and length <= end - stream.tell():
+                stream.seek(length, io.SEEK_CUR)
+                stats["oversized record"] += 1
+                continue
+            data = _read_exactly(stream, length, end)
         except (ValueError, KeyError, IndexError, struct.error):
             stats["truncated or damaged record"] += 1
             return
         yield op, header, data
 
 
-def _read_exactly(stream: BinaryIO, size: int) -> bytes:
+def _read_exactly(stream: BinaryIO, size: int, end: int) -> bytes:
+    """``size`` bytes; checked against the stream's ``end`` first, so a damaged length allocates nothing."""
+    if size > end - stream.tell():
+        raise ValueError("record cut short")
     data = stream.read(size)
     if len(data) != size:
         raise ValueError("record cut short")
@@ -179,16 +193,6 @@ def _header_fields(raw: bytes) -> dict[str, bytes]:
         fields[name.decode(errors="replace")] = value
         pos += size
     return fields
-
-
-def _decompress(compression: str, data: bytes) -> bytes:
-    if compression == "none":
-        return data
-    if compression == "bz2":
-        return bz2.decompress(data)
-    if compression == "lz4":
-        return lz4.frame.decompress(data)
-    raise ValueError(f"unknown chunk compression {compression!r}")
 
 
 def _uint32(raw: bytes) -> int:

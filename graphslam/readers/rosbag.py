@@ -4,7 +4,8 @@ Bags are opened with rosbags' ``AnyReader`` through their index. A ROS 1 bag
 whose index rosbags cannot use, or one in the older format 1.2 that rosbags
 does not read, is read record by record in file order instead
 (``graphslam.readers.ros1_records``). Odometry comes from the odometry topic,
-or else from the tf chain ``odom → base_link`` (``graphslam.readers.tf_chain``).
+or else from the tf chain ``odom → base_link`` (``graphslam.readers.tf_chain``; per-robot
+frames ``rvr0/odom → rvr0/base_link`` count for the scan topic ``/rvr0/scan``).
 
 Items are stamped with their header stamps (the bag's receive time when a
 header stamp is zero). Header stamps of different topics arrive slightly out
@@ -14,6 +15,7 @@ so items pass through a short reorder buffer before the monotonic check.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 import struct
@@ -22,14 +24,18 @@ from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import Any
 
+import apsw
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag1 import Reader as Ros1Reader
 from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+from rosbags.rosbag1.reader import decompressors as ROS1_DECOMPRESSORS
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from common.types import Odometry, Scan
 from graphslam.readers.errors import LogError
+from graphslam.readers.limits import MAX_CHUNK_BYTES, OverCap, inflate
 from graphslam.readers.ros1_records import UNDECODABLE, Ros1Records, ros1_bag_version
 from graphslam.readers.tf_chain import TfChain, planar_pose, stamp_seconds
 
@@ -44,25 +50,37 @@ REORDER_CAPACITY = 2000
 
 ROS2_SUFFIXES = (".db3", ".mcap")
 
-# What rosbags raises on a damaged ROS 1 index or chunk (an AssertionError on
-# laser_scan_matcher_demo.bag, whose index records state a wrong length).
+# What rosbags raises on a damaged bag: a ROS 1 index or chunk (an AssertionError
+# on laser_scan_matcher_demo.bag, whose index records state a wrong length; a
+# RuntimeError from lz4), a malformed sqlite3 database (apsw), mcap sizes that
+# overflow, or a damaged mcap record size, which rosbags allocates before reading
+# (that one allocation fails; nothing else has been taken).
 _BAG_DAMAGE = (
     AnyReaderError,
     Ros1ReaderError,
     Ros2ReaderError,
+    apsw.Error,
     AssertionError,
     KeyError,
+    MemoryError,
     OSError,
+    OverflowError,
+    RuntimeError,
     ValueError,
+    EOFError,
     struct.error,
 )
 
 
 class IndexedBag:
-    """A ROS 1 (format 2.0) or ROS 2 bag read in time order through rosbags' ``AnyReader``."""
+    """A ROS 1 (format 2.0) or ROS 2 bag read in time order through rosbags' ``AnyReader``.
 
-    def __init__(self, path: Path) -> None:
+    ROS 1 chunks are inflated up to ``max_chunk_bytes``; reading stops at a larger one.
+    """
+
+    def __init__(self, path: Path, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> None:
         self.path = path
+        self.max_chunk_bytes = max_chunk_bytes
         with self._open() as reader:
             self.topics = {c.topic: c.msgtype for c in reader.connections}
 
@@ -73,6 +91,7 @@ class IndexedBag:
         """``(topic, receive time ns, message)`` for the given topics; damage is counted, not raised."""
         try:
             with self._open() as reader:
+                _cap_ros1_chunks(reader, self.max_chunk_bytes)
                 connections = [c for c in reader.connections if c.topic in topics]
                 for connection, time_ns, raw in reader.messages(connections=connections):
                     try:
@@ -81,14 +100,37 @@ class IndexedBag:
                         stats["undecodable message"] += 1
                         continue
                     yield connection.topic, time_ns, message
+        except OverCap:
+            stats["oversized chunk"] += 1
         except _BAG_DAMAGE:
             stats["unreadable bag data"] += 1
 
 
+def _cap_ros1_chunks(reader: AnyReader, limit: int) -> None:
+    """Make rosbags inflate each ROS 1 chunk incrementally up to ``limit`` (``OverCap`` past it).
+
+    rosbags inflates a chunk whole with ``bz2.decompress``, however large it gets;
+    its per-bag chunk table names the decompressor, which is swapped here.
+    """
+    names = {function: name for name, function in ROS1_DECOMPRESSORS.items()}
+    for bag in reader.readers:
+        if isinstance(bag, Ros1Reader):
+            bag.chunks = {
+                position: chunk._replace(decompressor=functools.partial(inflate, names[chunk.decompressor], limit=limit))
+                for position, chunk in bag.chunks.items()
+            }
+
+
+def namespace(topic: str) -> str:
+    """``/rvr0/scan`` -> ``rvr0``; ``/scan`` -> ``""``."""
+    return topic.strip("/").rpartition("/")[0]
+
+
 def _select_topic(
-    path: Path, topics: dict[str, str], msgtype: str, named: str | None, what: str
+    path: Path, topics: dict[str, str], msgtype: str, named: str | None, what: str, near: str | None = None
 ) -> str | None:
-    """The topic of ``msgtype`` to read: the one named, else the only one; None if there is none."""
+    """The topic of ``msgtype`` to read: the one named, else the only one, else the only one in the
+    namespace of topic ``near`` (``/rvr0/odom`` for ``/rvr0/scan``); None if there is none."""
     candidates = sorted(t for t, ty in topics.items() if ty == msgtype)
     if named is not None:
         name = named if named.startswith("/") else "/" + named
@@ -96,17 +138,21 @@ def _select_topic(
             available = ", ".join(candidates) or "none"
             raise LogError(f"{path}: no {what} topic {named!r} in the bag ({what} topics: {available})")
         return name
+    if len(candidates) > 1 and near is not None:
+        same = [t for t in candidates if namespace(t) == namespace(near)]
+        if len(same) == 1:
+            return same[0]
     if len(candidates) > 1:
         option = "--scan-topic" if what == "LaserScan" else "--odom-topic"
         raise LogError(f"{path}: several {what} topics ({', '.join(candidates)}): choose one with {option}")
     return candidates[0] if candidates else None
 
 
-def open_bag(path: Path) -> tuple[IndexedBag | Ros1Records, str]:
+def open_bag(path: Path, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> tuple[IndexedBag | Ros1Records, str]:
     """The bag and a phrase saying how it is read."""
     if path.is_dir() or path.suffix in ROS2_SUFFIXES:
         try:
-            return IndexedBag(path), "ROS 2 bag"
+            return IndexedBag(path, max_chunk_bytes), "ROS 2 bag"
         except (*_BAG_DAMAGE, TypesysError) as err:
             raise LogError(f"{path}: unreadable ROS 2 bag ({_one_line(err)})") from None
     version = ros1_bag_version(path)
@@ -114,15 +160,15 @@ def open_bag(path: Path) -> tuple[IndexedBag | Ros1Records, str]:
         raise LogError(f"{path}: not a ROS bag (no '#ROSBAG V2.0' first line)")
     if version == "2.0" and path.suffix == ".bag":
         try:
-            return IndexedBag(path), "ROS 1 bag"
+            return IndexedBag(path, max_chunk_bytes), "ROS 1 bag"
         except (*_BAG_DAMAGE, TypesysError) as err:
-            reason = _one_line(err) or type(err).__name__
-            return Ros1Records(path), f"ROS 1 bag, read record by record (index unusable: {reason})"
-    return Ros1Records(path), f"ROS 1 bag format {version}, read record by record"
+            how = f"ROS 1 bag, read record by record (index unusable: {_one_line(err)})"
+            return Ros1Records(path, max_chunk_bytes), how
+    return Ros1Records(path, max_chunk_bytes), f"ROS 1 bag format {version}, read record by record"
 
 
 def _one_line(err: BaseException) -> str:
-    return " ".join(str(err).split())
+    return " ".join(str(err).split()) or type(err).__name__
 
 
 class RosbagReader:
@@ -136,16 +182,17 @@ class RosbagReader:
         odom_topic: str | None = None,
         odom_frame: str = "odom",
         base_frame: str = "base_link",
+        max_chunk_bytes: int = MAX_CHUNK_BYTES,
     ) -> None:
         self.path = Path(path)
-        self._bag, how = open_bag(self.path)
+        self._bag, how = open_bag(self.path, max_chunk_bytes)
         topics = self._bag.topics
         scan = _select_topic(self.path, topics, SCAN_TYPE, scan_topic, "LaserScan")
         if scan is None:
             listing = ", ".join(f"{t} ({ty})" for t, ty in sorted(topics.items())) or "no topics"
             raise LogError(f"{self.path}: no sensor_msgs/LaserScan topic in the bag ({listing})")
         self.scan_topic: str = scan
-        self.odom_topic = _select_topic(self.path, topics, ODOMETRY_TYPE, odom_topic, "Odometry")
+        self.odom_topic = _select_topic(self.path, topics, ODOMETRY_TYPE, odom_topic, "Odometry", near=scan)
         tf_topics = sorted(t for t, ty in topics.items() if ty in TF_TYPES)
         self.tf_topics = tf_topics if self.odom_topic is None else []
         self.odom_frame, self.base_frame = odom_frame, base_frame
@@ -163,7 +210,7 @@ class RosbagReader:
     def __iter__(self) -> Iterator[Odometry | Scan]:
         stats: Counter = Counter()
         self.stats = stats
-        tf = TfChain(self.odom_frame, self.base_frame)
+        tf = TfChain(self.odom_frame, self.base_frame, namespace(self.scan_topic))
         topics = {self.scan_topic, *self.tf_topics}
         if self.odom_topic is not None:
             topics.add(self.odom_topic)

@@ -17,21 +17,24 @@ class TfChain:
     """Follows tf messages to keep the planar transform ``parent_frame → child_frame`` current.
 
     Only the frames between the two are composed (e.g. odom → base_footprint →
-    base_link); frame ids are compared without a leading ``/`` (ROS 1 style).
+    base_link); frame ids are compared without a leading ``/`` (ROS 1 style) and
+    without the robot's ``namespace/`` prefix (REP 105 per-robot frames:
+    ``rvr0/odom`` is ``odom`` for robot ``rvr0``).
     """
 
-    def __init__(self, parent_frame: str, child_frame: str) -> None:
-        self.parent_frame = parent_frame.lstrip("/")
-        self.child_frame = child_frame.lstrip("/")
+    def __init__(self, parent_frame: str, child_frame: str, namespace: str = "") -> None:
+        self._prefix = namespace.strip("/") + "/" if namespace.strip("/") else ""
+        self.parent_frame = self._frame(parent_frame)
+        self.child_frame = self._frame(child_frame)
         self._edges: dict[str, tuple[str, Pose2]] = {}  # child → (parent, child pose in parent)
 
     def update(self, transforms: Iterable[Any], *, emit: bool = True) -> tuple[float, Pose2] | None:
         """Take a TFMessage's transforms; the new ``(stamp, pose)`` when they moved the chain."""
         changed: dict[str, float] = {}
         for t in transforms:
-            child = t.child_frame_id.lstrip("/")
+            child = self._frame(t.child_frame_id)
             q, p = t.transform.rotation, t.transform.translation
-            self._edges[child] = (t.header.frame_id.lstrip("/"), planar_pose(p, q))
+            self._edges[child] = (self._frame(t.header.frame_id), planar_pose(p, q))
             changed[child] = stamp_seconds(t.header.stamp)
         chain = self._chain()
         if not emit or chain is None:
@@ -43,6 +46,10 @@ class TfChain:
         for frame in reversed(chain):
             pose = pose.compose(self._edges[frame][1])
         return max(stamps), pose
+
+    def _frame(self, frame_id: str) -> str:
+        frame = frame_id.lstrip("/")
+        return frame[len(self._prefix):] if self._prefix and frame.startswith(self._prefix) else frame
 
     def _chain(self) -> list[str] | None:
         """Frames from ``child_frame`` up to (not including) ``parent_frame``, None if not connected."""

@@ -41,7 +41,11 @@ protocol:
   threshold: 8.0                 # accept a map iff its RMSD to what the robot holds is >= this (grey levels)
   max_distance: 1.0              # ignore maps from robots farther away than this
   map_update_interval: 2.0       # re-rasterise the local map this often
-  key: null                      # a shared secret signs and checks every message (HMAC-SHA256)
+  key: null                      # a shared secret signs and checks every message (HMAC-SHA256); never ""
+  # per-robot identity instead of key (docs/security.md): this robot's Ed25519 private key, every robot's public key
+  # signing_key_file: /etc/graphslam/rvr0.pem
+  # public_keys: {0: "base64...", 1: "base64...", 2: "base64...", 3: "base64..."}
+  epoch_file: null               # e.g. /var/lib/graphslam/epoch: keeps message freshness across restarts
 
 swarm:
   pose_source: slam              # slam | odometry (raw wheel odometry, a baseline) | off (no local map, relay only)
@@ -73,5 +77,5 @@ reconnect:                       # a dead driver is reopened after 0.5, 1, 2, 4,
   max_s: 10.0
 
 output:
-  directory: out/robot           # map (own) / global_map .yaml+.pgm+.png, trajectory.tum, summary.json
+  directory: out/robot           # map (own) / global_map .yaml+.<n>.pgm+.png, trajectory.tum, summary.json
   save_interval_s: 10.0          # also written on Ctrl-C and SIGTERM

@@ -27,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from common.types import Odometry
 from hardware.rvr.framing import Flag, RvrError, RvrPacket, RvrPacketParser
 from hardware.rvr.streaming import STREAMED, OdometryDecoder
+from hardware.serial_port import send_last_words
 
 log = logging.getLogger(__name__)
 
@@ -94,17 +95,17 @@ ALL_LEDS_COUNT = 10
 class RvrConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    port: str = "/dev/ttyS0"
-    baudrate: int = 115200
+    port: str = Field("/dev/ttyS0", description="serial device of the RVR (the Pi's UART)")
+    baudrate: int = Field(115200, description="the RVR talks at 115200 baud")
     stream_period_ms: int = Field(50, ge=33, description="the RVR streams no faster than every 33 ms")
     control_timeout_ms: int = Field(
         500, ge=0, description="motors stop when no drive command arrives for this long"
     )
     leds_red: bool = Field(True, description="all LEDs red, so the other robots' cameras see this one")
     wake_delay_s: float = Field(2.0, description="the RVR needs about 2 s after wake-up")
-    reply_timeout_s: float = 1.0
+    reply_timeout_s: float = Field(1.0, description="a request's reply must come within this [s]")
     request_retries: int = Field(2, ge=0, description="set-up commands are resent when a reply is lost")
-    read_timeout_s: float = 0.05
+    read_timeout_s: float = Field(0.05, description="one serial read waits at most this long [s]")
     stall_timeout_s: float = Field(2.0, description="no packet for this long while streaming = link lost")
 
 
@@ -238,14 +239,8 @@ class SpheroRvr:
             ser, self._serial = self._serial, None
         if ser is None:
             return
-        if hasattr(ser, "cancel_read"):  # wakes a reader blocked in read() (POSIX ports)
-            ser.cancel_read()
-        try:
-            for command, payload in ((STOP_STREAMING, b""), (RAW_MOTORS, bytes(4)), (RESTORE_CONTROL_TIMEOUT, b"")):
-                ser.write(self._packet(command, payload, Flag(0)).encode())
-            ser.flush()
-        except (serial.SerialException, OSError):
-            pass
+        goodbye = ((STOP_STREAMING, b""), (RAW_MOTORS, bytes(4)), (RESTORE_CONTROL_TIMEOUT, b""))
+        send_last_words(ser, b"".join(self._packet(command, payload, Flag(0)).encode() for command, payload in goodbye))
         ser.close()
 
     def _handle(self, packet: RvrPacket, stamp: float) -> Odometry | None:

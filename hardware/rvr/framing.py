@@ -12,12 +12,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntFlag
 
+from hardware.byte_stream import ByteStreamParser
+
 SOP = 0x8D
 EOP = 0xD8
 ESC = 0xAB
 _ESCAPED = {SOP: 0x05, EOP: 0x50, ESC: 0x23}
 _UNESCAPED = {v: k for k, v in _ESCAPED.items()}
 MAX_FRAME_BYTES = 512  # escaped bytes between SOP and EOP; longer means a lost EOP
+_WINDOW = MAX_FRAME_BYTES + 2  # SOP, the longest frame, EOP: how far a parser ever looks
 
 
 class Flag(IntFlag):
@@ -132,23 +135,19 @@ def decode_frame(frame: bytes) -> RvrPacket:
     return RvrPacket(device, command, sequence, payload, flags & ~_FIELD_FLAGS, target, source, error)
 
 
-class RvrPacketParser:
-    """Packets out of an arbitrary byte stream; never raises, counts what it drops.
+class RvrPacketParser(ByteStreamParser[RvrPacket]):
+    """Packets out of an arbitrary byte stream.
 
     SOP and EOP never occur inside an escaped frame, so a new SOP always restarts
-    the search and garbage can swallow at most the frame it interrupts.
+    the search and garbage can swallow at most the frame it interrupts. A frame
+    over ``MAX_FRAME_BYTES`` is dropped as soon as its first ``MAX_FRAME_BYTES + 1``
+    bytes have come, whether its EOP comes in the same read or never.
     """
 
-    def __init__(self) -> None:
-        self._buf = bytearray()
-        self.packets = 0
-        self.bad_checksums = 0
-        self.malformed = 0
-        self.discarded_bytes = 0
+    max_pending = MAX_FRAME_BYTES + 1  # SOP and the longest frame, no EOP yet
 
-    def feed(self, data: bytes) -> list[RvrPacket]:
+    def _parse(self) -> list[RvrPacket]:
         buf = self._buf
-        buf += data
         out: list[RvrPacket] = []
         while True:
             start = buf.find(SOP)
@@ -156,31 +155,25 @@ class RvrPacketParser:
                 self._discard(len(buf))
                 return out
             self._discard(start)
-            end = buf.find(EOP, 1)
-            restart = buf.find(SOP, 1)
+            end = buf.find(EOP, 1, _WINDOW)
+            restart = buf.find(SOP, 1, _WINDOW)
             if 0 < restart and (end < 0 or restart < end):
                 self.malformed += 1  # frame cut short by a new SOP
                 self._discard(restart)
                 continue
             if end < 0:
-                if len(buf) > MAX_FRAME_BYTES:
-                    self.malformed += 1
-                    self._discard(1)
-                    continue
-                return out
+                if len(buf) < _WINDOW:
+                    return out  # not complete yet, and not too long yet
+                self.malformed += 1  # too long: a lost EOP, or not a frame at all
+                self._discard(_WINDOW)
+                continue
             frame = bytes(buf[1:end])
             del buf[: end + 1]
             try:
                 out.append(decode_frame(frame))
-                self.packets += 1
             except RvrChecksumError:
                 self.bad_checksums += 1
                 self.discarded_bytes += len(frame) + 2
             except RvrError:
                 self.malformed += 1
                 self.discarded_bytes += len(frame) + 2
-
-    def _discard(self, n: int) -> None:
-        if n:
-            self.discarded_bytes += n
-            del self._buf[:n]

@@ -26,6 +26,7 @@ import serial
 from pydantic import BaseModel, ConfigDict, Field
 
 from common.types import Scan
+from hardware.serial_port import send_last_words
 from hardware.ydlidar.protocol import (
     CMD_DEVICE_INFO,
     CMD_HEALTH,
@@ -52,45 +53,73 @@ log = logging.getLogger(__name__)
 class X4Config(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    port: str = "/dev/ttyUSB0"
-    baudrate: int = 128000
+    port: str = Field("/dev/ttyUSB0", description="serial device of the lidar")
+    baudrate: int = Field(128000, description="the X4 talks at 128000 baud")
     beams: int = Field(720, ge=8, description="equal angular bins over 360 deg")
-    range_min: float = 0.12
-    range_max: float = 10.0
+    range_min: float = Field(0.12, description="closer readings are invalid [m]")
+    range_max: float = Field(10.0, description="farther readings are no return [m]")
     mount_yaw_deg: float = Field(0.0, description="lidar 0 deg direction in the robot frame, CCW")
-    motor_spinup_s: float = 0.5
-    read_timeout_s: float = 0.05
-    command_timeout_s: float = 1.0
+    motor_spinup_s: float = Field(0.5, description="wait after starting the motor before scanning [s]")
+    read_timeout_s: float = Field(0.05, description="one serial read waits at most this long [s]")
+    command_timeout_s: float = Field(1.0, description="a command's reply must come within this [s]")
     stall_timeout_s: float = Field(2.0, description="no bytes for this long while scanning = link lost")
 
 
+MAX_REVOLUTION_SAMPLES = 4096
+"""The X4 samples at 5 kHz and turns at 6-12 Hz: 420-830 samples a revolution. More means lost start packets."""
+
+
 class RevolutionAssembler:
-    """Packets → one ``Scan`` per revolution, emitted when the next start packet arrives."""
+    """Packets → one ``Scan`` per revolution, emitted when the next start packet arrives.
+
+    Samples go into fixed arrays of ``MAX_REVOLUTION_SAMPLES``: a revolution that
+    outgrows them (its next start packet lost, or a stream without any) is dropped
+    and counted, and packets are orphans until the next start packet.
+    """
 
     def __init__(self, config: X4Config) -> None:
         self._config = config
-        self._packets: list[ScanPacket] = []
+        self._angles = np.empty(MAX_REVOLUTION_SAMPLES)
+        self._distances = np.empty(MAX_REVOLUTION_SAMPLES)
+        self._samples = 0
         self._stamp: float | None = None
         self.revolutions = 0
-        self.orphan_packets = 0  # before the first start packet
+        self.orphan_packets = 0  # before the first start packet, or after a dropped revolution
+        self.overlong_revolutions = 0
         self.frequency_hz: float | None = None
+
+    @property
+    def pending_samples(self) -> int:
+        return self._samples
 
     def add(self, packet: ScanPacket, stamp: float) -> Scan | None:
         if packet.start:
             scan = self._scan() if self._stamp is not None else None
-            self._packets, self._stamp = [packet], stamp
+            self._samples, self._stamp = 0, stamp
+            self._append(packet)
             self.frequency_hz = packet.frequency_hz
             return scan
         if self._stamp is None:
             self.orphan_packets += 1
-        else:
-            self._packets.append(packet)
+        elif not self._append(packet):
+            self.overlong_revolutions += 1
+            self._samples, self._stamp = 0, None
         return None
+
+    def _append(self, packet: ScanPacket) -> bool:
+        """Add the packet's samples; False when they do not fit."""
+        start, end = self._samples, self._samples + len(packet.distances_mm)
+        if end > MAX_REVOLUTION_SAMPLES:
+            return False
+        self._angles[start:end] = packet.angles_deg
+        self._distances[start:end] = packet.distances_mm
+        self._samples = end
+        return True
 
     def _scan(self) -> Scan:
         cfg = self._config
-        angles = np.concatenate([p.angles_deg for p in self._packets])
-        ranges = np.concatenate([p.distances_mm for p in self._packets]) / 1000.0
+        angles = self._angles[: self._samples]
+        ranges = self._distances[: self._samples] / 1000.0
         ok = (ranges >= cfg.range_min) & (ranges <= cfg.range_max)
         theta = np.radians(cfg.mount_yaw_deg - angles[ok])
         increment = 2.0 * math.pi / cfg.beams
@@ -114,6 +143,7 @@ class X4Stats:
     discarded_bytes: int
     frequency_hz: float | None
     motor_line: bool
+    overlong_revolutions: int
 
 
 class YdlidarX4:
@@ -149,7 +179,7 @@ class YdlidarX4:
         p, a = self._parser, self._assembler
         return X4Stats(
             a.revolutions, p.packets, p.bad_checksums, p.malformed, p.discarded_bytes,
-            a.frequency_hz, self._motor_line,
+            a.frequency_hz, self._motor_line, a.overlong_revolutions,
         )
 
     def open(self) -> None:
@@ -219,13 +249,7 @@ class YdlidarX4:
             ser, self._serial = self._serial, None
             if ser is None:
                 return
-            if hasattr(ser, "cancel_read"):  # wakes a reader blocked in read() (POSIX ports)
-                ser.cancel_read()
-            try:
-                ser.write(CMD_STOP)
-                ser.flush()
-            except (serial.SerialException, OSError):
-                pass
+            send_last_words(ser, CMD_STOP)
             try:
                 self._set_motor(False, ser)
             except YdlidarError:

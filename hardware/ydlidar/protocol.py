@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hardware.byte_stream import ByteStreamParser
+
 __all__ = [
     "CMD_START_SCAN",
     "CMD_STOP",
@@ -67,6 +69,7 @@ MODE_CONTINUOUS = 1
 
 PACKET_SYNC = b"\xaa\x55"
 PACKET_HEADER_BYTES = 10
+MAX_PACKET_BYTES = PACKET_HEADER_BYTES + 2 * 255
 MAX_DISTANCE_MM = 0xFFFF / 4.0
 
 HEALTH_ERROR = 2
@@ -197,24 +200,18 @@ def encode_scan_packet(
     return head.tobytes() + np.array([cs], dtype="<u2").tobytes() + samples.tobytes()
 
 
-class ScanPacketParser:
+class ScanPacketParser(ByteStreamParser[ScanPacket]):
     """Scan packets out of an arbitrary byte stream.
 
-    Never raises: bytes before a sync word are discarded, packets with a bad check bit
-    or checksum are counted and skipped, and the search resumes right after their
-    sync word, so valid packets overlapped by a false header are still found.
+    Bytes before a sync word are discarded, packets with a bad check bit or checksum
+    are counted and skipped, and the search resumes right after their sync word, so
+    valid packets overlapped by a false header are still found.
     """
 
-    def __init__(self) -> None:
-        self._buf = bytearray()
-        self.packets = 0
-        self.bad_checksums = 0
-        self.malformed = 0
-        self.discarded_bytes = 0
+    max_pending = MAX_PACKET_BYTES - 1
 
-    def feed(self, data: bytes) -> list[ScanPacket]:
+    def _parse(self) -> list[ScanPacket]:
         buf = self._buf
-        buf += data
         out: list[ScanPacket] = []
         while True:
             i = buf.find(PACKET_SYNC)
@@ -240,9 +237,3 @@ class ScanPacketParser:
                 self._discard(2)
                 continue
             del buf[:size]
-            self.packets += 1
-
-    def _discard(self, n: int) -> None:
-        if n:
-            self.discarded_bytes += n
-            del self._buf[:n]
