@@ -59,15 +59,12 @@ class LoopClosureConfig(BaseModel):
     search_every: int = Field(3, ge=1, description="keyframes between two correlative searches")
     min_score: float = Field(0.5, ge=0, le=1, description="mean point likelihood a correlative match needs")
     max_ambiguity: float = Field(0.85, gt=0, le=1, description="best score away from the peak over the peak's, at most")
-    min_constraint_ratio: float = Field(
-        0.05, ge=0, le=1, description="weakest over strongest translational information of a match, at least "
-        "(a corridor constrains nothing along its axis)"
-    )
     confirm_within: int = Field(8, ge=1, description="keyframes in which a searched closure must be confirmed")
     confirm_tolerance: tuple[float, float] = Field((0.3, 0.05), description="agreement of two world corrections [m, rad]")
     registration: RegistrationConfig = Field(
-        default_factory=lambda: RegistrationConfig(correspondence_distance=0.3),
-        description="the fine ICP pass of a closure's verification",
+        default_factory=lambda: RegistrationConfig(correspondence_distance=0.3, effective_points=2.0),
+        description="the fine ICP pass of a closure's verification; a submap's points carry the errors of its "
+        "keyframes' poses, so a closure is worth half a scan match (calibrated like the front end)",
     )
 
 
@@ -184,12 +181,6 @@ class LoopCloser:
             return None
         return self._closure(k, candidate, fine, guess, searched=False)
 
-    def _degenerate(self, alignment: Alignment) -> bool:
-        """The match leaves a direction of translation (almost) unconstrained: a corridor, where a searched
-        closure's claim of a position along the axis means nothing."""
-        values = np.linalg.eigvalsh(alignment.information[:2, :2])
-        return values[0] < self.config.min_constraint_ratio * values[1]
-
     def _search(self, k, candidate, points, submap: PointMap, guess: Pose2, t_window: float, h_window: float) -> LoopClosure | None:
         """Correlative search over the window, then ICP; None unless it fits and is unambiguous."""
         c = self.config
@@ -203,9 +194,6 @@ class LoopCloser:
         fine = correlative_search(points, reference, coarse.pose, 0.3, math.radians(3.0), 0.05, math.radians(0.5), 0.05)
         aligned = self._registrar.align(points, submap, fine.pose if fine is not None else coarse.pose)
         if aligned.fitness < c.min_fitness:
-            return None
-        if self._degenerate(aligned):
-            self.ambiguous += 1
             return None
         return self._closure(k, candidate, aligned, guess, searched=True)
 

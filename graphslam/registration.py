@@ -38,10 +38,10 @@ class RegistrationConfig(BaseModel):
     inlier_distance: float = Field(0.1, gt=0, description="distance under which a point counts as an inlier [m]")
     min_fitness: float = Field(0.45, ge=0, le=1, description="inlier fraction below which a registration fails")
     min_points: int = Field(20, ge=3, description="fewer usable points than this: registration fails")
-    sigma_floor: float = Field(0.01, gt=0, description="minimum point-to-line residual standard deviation [m]")
+    sigma_floor: float = Field(0.005, gt=0, description="minimum point-to-line residual standard deviation [m]")
     normal_neighbours: int = Field(6, ge=3, description="map points whose spread gives a wall's normal")
     effective_points: float = Field(
-        8.0, gt=0, description="independent points a match is worth: residuals of one scan are correlated, so the "
+        4.0, gt=0, description="independent points a match is worth: residuals of one scan are correlated, so the "
         "information does not grow with the point count (calibrated: chi2/dof of matches against ground truth)"
     )
 

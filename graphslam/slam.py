@@ -1,16 +1,20 @@
 """The online graph-SLAM engine: scans and odometry in, optimised poses out.
 
 Per scan: predict from wheel odometry (or a constant-velocity guess when there is
-none), register against a local map of recent keyframes with KISS-ICP, and, on a
-keyframe, add odometry and scan-matching factors, look for loop closures and update
-iSAM2 with only the new factors. The engine knows nothing about files or maps.
+none) and register against a local map of recent keyframes with KISS-ICP. When
+that fails (a fast turn, odometry jittering by tens of degrees) a correlative
+search over the correction limits finds the start ICP needs. On a keyframe: add
+odometry and scan-matching factors (point-to-line information, calibrated against
+ground truth), look for loop closures within a window sized by the pose's iSAM2
+marginal, and update iSAM2 with only the new factors. The engine knows nothing
+about files or maps.
 
 Invariants: keyframe ``k`` is GTSAM variable ``x_k``; every scan's pose is stored as
 (keyframe index, motion from that keyframe), so it follows the keyframe when the
-graph is re-optimised; the local map always holds the last keyframes at their
-current estimates.
+graph is re-optimised; the local map holds the last keyframes at their current
+estimates, except those whose registration failed (their poses are odometry's
+guesses) until failures persist so long that the map no longer covers the robot.
 """
-
 from __future__ import annotations
 
 import math

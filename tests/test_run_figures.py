@@ -76,7 +76,9 @@ def test_robot_figure_shows_walls_free_unknown_its_trajectory_and_its_senders(ti
     colour = robot_colours(result.robots)[robot.robot_id]
     xy = robot.estimate.poses[:, :2]
     rows, cols = _pixel(image, scale, top, xy[:, 0], xy[:, 1])
-    assert (figure[rows, cols] == colour).all(axis=1).mean() > 0.8  # the trajectory in the robot's colour
+    # the trajectory in the robot's colour, through every pose (within a pixel: the line is drawn on a sub-pixel grid)
+    near = [(figure[r - 1 : r + 2, c - 1 : c + 2] == colour).all(axis=2).any() for r, c in zip(rows, cols)]
+    assert np.mean(near) > 0.95
     for y, x in ((rows[0], cols[0]), (rows[-1], cols[-1])):  # start disc, end square: wider than the line
         assert (figure[y - 3 : y + 4, x - 3 : x + 4] == colour).all(axis=2).sum() >= 30
     markers = sender_markers(robot, result.robots)
