@@ -70,7 +70,8 @@ class AgentConfig(BaseModel):
         None, description="every robot's Ed25519 public key (base64 of the 32 raw bytes) by robot id"
     )
     epoch_file: str | None = Field(
-        None, description="file keeping this robot's message epoch across restarts; None: the wall clock alone"
+        None, description="file keeping this robot's message epoch across restarts; None: the wall clock alone "
+        "(graphslam robot: output.directory/epoch)"
     )
     max_pixels: int = Field(DEFAULT_MAX_PIXELS, gt=0, description="largest map image the decoder accepts")
     world_bound: float = Field(200.0, gt=0.0, description="refuse maps reaching farther than this from the origin (m)")

@@ -19,12 +19,15 @@ claim any epoch: an unsigned swarm trusts its network (docs/security.md).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from pathlib import Path
 
 from common.files import write_text
 from exchange.messages import DecodeError
+
+log = logging.getLogger(__name__)
 
 #: The header field's range.
 MAX_EPOCH = 2**64 - 1
@@ -33,9 +36,10 @@ MAX_EPOCH = 2**64 - 1
 def start_epoch(state_file: str | Path | None = None) -> int:
     """This start's epoch: above the persisted high-water mark and the clock; persisted before use.
 
-    A state file that cannot be read (absent, garbage) counts as no mark; one
-    that cannot be written raises ``OSError``, since the next start could then
-    reuse this epoch.
+    A state file that cannot be read (absent, garbage) counts as no mark. One
+    that cannot be written (a full or read-only disk) is warned about and the
+    epoch used anyway: a robot must not stay silent for its disk, and the clock
+    still orders its restarts while it is right.
     """
     clock = time.time_ns() // 1000
     if state_file is None:
@@ -46,7 +50,10 @@ def start_epoch(state_file: str | Path | None = None) -> int:
     except (OSError, ValueError, IndexError):
         mark = 0
     epoch = min(max(mark + 1, clock), MAX_EPOCH)
-    write_text(path, f"{epoch}\n")
+    try:
+        write_text(path, f"{epoch}\n")
+    except OSError as exc:
+        log.warning("cannot keep the message epoch in %s (%s): restarts are ordered by the clock alone", path, exc)
     return epoch
 
 

@@ -61,6 +61,15 @@ from node.swarm_node import SwarmNode
 log = logging.getLogger(__name__)
 
 
+def _with_kept_epoch(config: RobotConfig) -> RobotConfig:
+    """``config`` with its message epoch kept beside its maps unless a file is named: a Pi has no RTC,
+    and a restart before NTP must not sort below the robot's last session (exchange.freshness)."""
+    if config.protocol.epoch_file is not None:
+        return config
+    protocol = config.protocol.model_copy(update={"epoch_file": str(Path(config.output.directory) / "epoch")})
+    return config.model_copy(update={"protocol": protocol})
+
+
 class RobotRuntimeError(Exception):
     """The runtime cannot start (for example a Zenoh endpoint that does not parse)."""
 
@@ -75,7 +84,7 @@ class RobotRuntime:
         rc = config.robot
         if transport is None:
             transport = self._zenoh_transport()
-        self.node = SwarmNode(rc.id, config, transport, Pose2(*rc.initial_pose))
+        self.node = SwarmNode(rc.id, _with_kept_epoch(config), transport, Pose2(*rc.initial_pose))
         self.lidar = YdlidarX4(config.lidar)
         self.rvr = SpheroRvr(config.rvr)
         self.detector = self._oakd_detector() if config.camera.mode == "oakd" else None

@@ -24,6 +24,7 @@ import yaml
 
 from common.settings import ConfigError, load_config
 from common.types import Odometry, Pose2, Scan
+from exchange import InProcessBus
 from graphslam.trajectory import read_tum
 from hardware.driving import ExternalCommands, LidarRandomWalk, tank_from_twist
 from hardware.fakes import FakeRobot, SegmentWorld
@@ -63,6 +64,16 @@ def test_shipped_examples_load_and_describe_a_four_robot_swarm():
         assert len(c.zenoh.endpoints) == 3
         assert all(c.zenoh.listen[0].split(":")[-1] == e.split(":")[-1] for e in c.zenoh.endpoints)
     assert len({tuple(sorted(c.zenoh.endpoints)) for c in configs}) == 4
+
+
+def test_a_robot_keeps_its_message_epoch_beside_its_maps_unless_told_otherwise(tmp_path):
+    """A Pi has no RTC: without a persisted epoch a restart before NTP could sort below its last session."""
+    config = load_config(RobotConfig, overrides={"output": {"directory": str(tmp_path / "out")}, "camera": {"mode": "never"}})
+    epochs = []
+    for _ in range(2):  # a start, then a restart
+        RobotRuntime(config, transport=InProcessBus().endpoint(0)).node.close()
+        epochs.append(int((tmp_path / "out" / "epoch").read_text()))
+    assert epochs[1] > epochs[0] >= time.time_ns() // 1000 - 60 * 10**6
 
 
 def test_the_node_sections_keep_their_owners_defaults_and_depthai_stays_unloaded():

@@ -45,7 +45,7 @@ protocol:
   # per-robot identity instead of key (docs/security.md): this robot's Ed25519 private key, every robot's public key
   # signing_key_file: /etc/graphslam/rvr0.pem
   # public_keys: {0: "base64...", 1: "base64...", 2: "base64...", 3: "base64..."}
-  epoch_file: null               # e.g. /var/lib/graphslam/epoch: keeps message freshness across restarts
+  epoch_file: null               # keeps message freshness across restarts; null: output.directory/epoch
 
 swarm:
   pose_source: slam              # slam | odometry (raw wheel odometry, a baseline) | off (no local map, relay only)

@@ -18,7 +18,15 @@ import pytest
 from pydantic import ValidationError
 
 from common.settings import ConfigError, validate
-from exchange import AgentConfig, DecodeError, MapMessage, SwarmAgent, decode, encode, start_epoch
+from exchange import (
+    AgentConfig,
+    DecodeError,
+    MapMessage,
+    SwarmAgent,
+    decode,
+    encode,
+    start_epoch,
+)
 from exchange.signing import swarm_signing
 from hardware.robot_config import RobotConfig
 from node.config import NodeConfig
@@ -209,6 +217,15 @@ def test_the_epoch_grows_across_restarts_even_when_the_clock_steps_back(tmp_path
     state.write_text("garbage")  # a damaged file: the clock still orders restarts
     assert start_epoch(state) >= time.time_ns() // 1000 - 10**6
     assert start_epoch() > epochs[0] - 10**12  # no file: the wall clock in µs
+
+
+def test_an_epoch_that_cannot_be_kept_is_warned_about_and_the_robot_still_speaks(tmp_path, caplog):
+    blocked = tmp_path / "a-file"
+    blocked.write_text("not a directory")
+    before = time.time_ns() // 1000
+    with caplog.at_level("WARNING", logger="exchange.freshness"):
+        epoch = start_epoch(blocked / "epoch")  # its folder cannot exist: a full or read-only disk behaves alike
+    assert epoch >= before and "restarts are ordered by the clock alone" in caplog.text
 
 
 def test_an_agent_restart_persists_its_epoch(tmp_path):

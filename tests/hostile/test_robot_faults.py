@@ -109,7 +109,7 @@ def test_a_failing_disk_is_a_warning_and_the_robot_saves_again_once_it_recovers(
     with small_tmpfs(tmp_path / "disk") as disk:
         out = disk / "robot"
         runtime, _, _ = _robot_with_a_map(tmp_path, out)
-        out.mkdir()
+        out.mkdir(exist_ok=True)  # the robot keeps its message epoch there already
         if fault == "full":
             filler = fill_up(disk)
         else:
