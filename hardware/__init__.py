@@ -1,6 +1,13 @@
 """On-robot drivers: YDLidar X4 and Sphero RVR over serial, OAK-D robot detector."""
 
-from hardware.rvr import RvrConfig, RvrError, RvrPacket, RvrPacketParser, RvrStats, SpheroRvr
+from hardware.rvr import (
+    RvrConfig,
+    RvrError,
+    RvrPacket,
+    RvrPacketParser,
+    RvrStats,
+    SpheroRvr,
+)
 from hardware.ydlidar import (
     RevolutionAssembler,
     ScanPacket,

@@ -27,7 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from common.types import Odometry
 from hardware.rvr.framing import Flag, RvrError, RvrPacket, RvrPacketParser
 from hardware.rvr.streaming import STREAMED, OdometryDecoder
-from hardware.serial_port import send_last_words
+from hardware.serial_port import open_port, read_chunk, send_last_words
 
 log = logging.getLogger(__name__)
 
@@ -164,16 +164,10 @@ class SpheroRvr:
         self._parser = RvrPacketParser()
         self._decoder = OdometryDecoder()
         self._error_replies = {}
-        try:
-            ser = serial.serial_for_url(cfg.port, do_not_open=True)
-            ser.baudrate = cfg.baudrate
-            ser.timeout = cfg.read_timeout_s
-            ser.open()
-            ser.reset_input_buffer()
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise RvrError(f"cannot open RVR port {cfg.port}: {exc}") from exc
+        ser = open_port(cfg.port, cfg.baudrate, cfg.read_timeout_s, RvrError, "RVR")
         self._serial = ser
         try:
+            ser.reset_input_buffer()
             self._request(WAKE)
             time.sleep(cfg.wake_delay_s)
             if cfg.leds_red:
@@ -199,12 +193,9 @@ class SpheroRvr:
             raise RvrError("RVR is not open")
         last_sample = self._clock()  # liveness is streamed odometry: a sleeping RVR still answers commands
         while not self._closing.is_set():
-            try:
-                chunk = ser.read(ser.in_waiting or 1)
-            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
-                if self._closing.is_set():
-                    return
-                raise RvrError(f"RVR link lost on {self.config.port}: {exc}") from exc
+            chunk = read_chunk(ser, self._closing, RvrError, "RVR", self.config.port)
+            if chunk is None:
+                return
             now = self._clock()
             for packet in self._parser.feed(chunk) if chunk else []:
                 odom = self._handle(packet, now)

@@ -26,7 +26,7 @@ import serial
 from pydantic import BaseModel, ConfigDict, Field
 
 from common.types import Scan
-from hardware.serial_port import send_last_words
+from hardware.serial_port import open_port, read_chunk, send_last_words
 from hardware.ydlidar.protocol import (
     CMD_DEVICE_INFO,
     CMD_HEALTH,
@@ -188,14 +188,7 @@ class YdlidarX4:
         self._closing.clear()
         self._parser = ScanPacketParser()
         self._assembler = RevolutionAssembler(cfg)
-        try:
-            ser = serial.serial_for_url(cfg.port, do_not_open=True)
-            ser.baudrate = cfg.baudrate
-            ser.timeout = cfg.read_timeout_s
-            ser.dtr = False  # pyserial would raise DTR on open, which starts the motor
-            ser.open()
-        except (serial.SerialException, OSError, ValueError) as exc:
-            raise YdlidarError(f"cannot open lidar port {cfg.port}: {exc}") from exc
+        ser = open_port(cfg.port, cfg.baudrate, cfg.read_timeout_s, YdlidarError, "lidar", dtr=False)  # DTR starts the motor
         self._serial = ser
         try:
             ser.write(CMD_STOP)
@@ -225,12 +218,9 @@ class YdlidarX4:
             raise YdlidarError("lidar is not open")
         last_data = self._clock()
         while not self._closing.is_set():
-            try:
-                chunk = ser.read(ser.in_waiting or 1)
-            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
-                if self._closing.is_set():
-                    return
-                raise YdlidarError(f"lidar link lost on {self.config.port}: {exc}") from exc
+            chunk = read_chunk(ser, self._closing, YdlidarError, "lidar", self.config.port)
+            if chunk is None:
+                return
             now = self._clock()
             if not chunk:
                 if now - last_data > self.config.stall_timeout_s:
