@@ -77,7 +77,8 @@ except Exception as exc:  # a crash is a result here, reported as such
 wall = time.perf_counter() - started
 out = {"wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-       "closures_accepted": slam._loops.accepted, "closures_rejected": slam._loops.rejected}
+       "closures_accepted": slam.summary()["loop_closures"]["accepted"],
+       "closures_rejected": slam.summary()["loop_closures"]["rejected"]}
 trajectory = slam.trajectory()
 estimate = Trajectory(np.array([s for s, _ in trajectory]), np.array([(p.x, p.y, p.theta) for _, p in trajectory]).reshape(-1, 3))
 if gt_path != "-" and crash is None:

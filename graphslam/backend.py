@@ -53,6 +53,16 @@ class Constraint:
     information: np.ndarray  # 3×3 over GTSAM's Pose2 tangent (x, y, theta)
 
 
+def odometry_sigmas(config: BackendConfig, motion: Pose2, floors: bool = True) -> np.ndarray:
+    """Standard deviations (x, y, theta) of a wheel-odometry increment: per metre travelled and per radian
+    turned, plus, with ``floors``, the per-factor floors (a path's accumulated noise leaves them out)."""
+    dist = math.hypot(motion.x, motion.y)
+    xy, theta = (config.odometry_sigma_xy, config.odometry_sigma_theta) if floors else (0.0, 0.0)
+    s_xy = xy + config.odometry_sigma_xy_per_m * dist
+    s_th = theta + config.odometry_sigma_theta_per_rad * abs(motion.theta) + config.odometry_sigma_theta_per_m * dist
+    return np.array([s_xy, s_xy, s_th])
+
+
 def to_gtsam(pose: Pose2) -> gtsam.Pose2:
     return gtsam.Pose2(pose.x, pose.y, pose.theta)
 
@@ -125,11 +135,7 @@ class PoseGraph:
 
     def odometry_noise(self, motion: Pose2) -> gtsam.noiseModel.Base:
         """Motion-proportional diagonal noise for a wheel-odometry increment."""
-        c = self.config
-        dist = math.hypot(motion.x, motion.y)
-        s_xy = c.odometry_sigma_xy + c.odometry_sigma_xy_per_m * dist
-        s_th = c.odometry_sigma_theta + c.odometry_sigma_theta_per_rad * abs(motion.theta) + c.odometry_sigma_theta_per_m * dist
-        return gtsam.noiseModel.Diagonal.Sigmas(np.array([s_xy, s_xy, s_th]))
+        return gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(self.config, motion))
 
     def add_odometry(self, i: int, j: int, motion: Pose2) -> None:
         noise = self.odometry_noise(motion)

@@ -34,7 +34,6 @@ which the reader treats as "no return" too.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import IO
 
@@ -51,6 +50,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from common.types import Odometry, Pose2, Scan
+from graphslam.backend import odometry_sigmas
 from occupancy.map_image import MapImage
 from sim import ros_messages as ros
 from sim.scenario import Scenario
@@ -133,7 +133,7 @@ class Recording:
         if track.odometry is None:  # odometry starts at the initial pose, in the world frame
             self._write("/tf", ros.TF, odometry.stamp, self._ros.tf(odometry.stamp, [(MAP_FRAME, odom_frame, Pose2(0.0, 0.0, 0.0))]))
         else:
-            track.variance += self._odometry_variance(track.odometry.pose.between(odometry.pose))
+            track.variance += odometry_sigmas(self._noise, track.odometry.pose.between(odometry.pose), floors=False) ** 2
         track.odometry = odometry
         covariance = np.diag(track.variance)
         self._write(f"/{robot}/odom", ros.ODOMETRY, odometry.stamp,
@@ -171,14 +171,6 @@ class Recording:
         self._bag.close()
 
     # --- internals ------------------------------------------------------------------
-    def _odometry_variance(self, motion: Pose2) -> np.ndarray:
-        """Variance one odometry increment adds, by the engine's per-metre and per-radian noise terms."""
-        c = self._noise
-        dist = math.hypot(motion.x, motion.y)
-        s_xy = c.odometry_sigma_xy_per_m * dist
-        s_th = c.odometry_sigma_theta_per_rad * abs(motion.theta) + c.odometry_sigma_theta_per_m * dist
-        return np.array([s_xy, s_xy, s_th]) ** 2
-
     def _write(self, topic: str, msgtype: str, stamp: float, message, qos: Qos | None = None) -> None:
         connection = self._connections.get(topic)
         if connection is None:

@@ -171,8 +171,8 @@ def replay(
         robot = {"scans": scans[rid], "slam": node.summary(), "protocol": node.protocol_stats()}
         write_robot(out / name, node.local_map, node.global_map, node.trajectory(), robot)
         per_message = ("decisions", "ignored_messages")  # in the robot's own file only
-        decisions = {k: v for k, v in robot["protocol"].items() if k not in per_message}
-        summary["robots"][name] = {**robot, "protocol": decisions}
+        counts = {k: v for k, v in robot["protocol"].items() if k not in per_message}
+        summary["robots"][name] = {**robot, "protocol": counts}
         node.close()
     if feed is not None:
         feed.finish()
