@@ -8,6 +8,8 @@
 2. RVR parser + odometry decoder on locator/quaternion notifications.
 3. Live: the driver reading a fake X4 (a separate process, on a pty) at 10 Hz; CPU of
    the reading process only, so the fake's own cost is not counted.
+4. OAK-D detection on the host: red pixels, the largest blob and its position from an
+   aligned 640×400 depth frame, per frame, also as a share of one core at the camera's 10 fps.
 """
 
 from __future__ import annotations
@@ -105,14 +107,32 @@ def bench_live(seconds: float) -> None:
           f"{cpu / n * 1e3:.2f} ms/scan; bad checksums {stats.bad_checksums}, discarded {stats.discarded_bytes} B")
 
 
+def bench_detector(frames: int) -> None:
+    from hardware.oakd import DetectorConfig, detect  # depthai loads here only
+
+    rng = np.random.default_rng(0)
+    colour = rng.integers(0, 120, (400, 640, 3), dtype=np.uint8)
+    colour[180:230, 380:450] = (0, 0, 255)  # a robot's LEDs, 3500 px
+    depth = rng.integers(300, 4000, (400, 640)).astype(np.uint16)
+    depth[rng.random((400, 640)) < 0.2] = 0  # stereo holes
+    config = DetectorConfig()
+    t0 = time.process_time()
+    sightings = sum(detect(colour, depth, config, 0.0).sighting is not None for _ in range(frames))
+    per_frame = (time.process_time() - t0) / frames
+    print(f"OAK-D detection with depth: {frames} frames ({sightings} sightings), {per_frame * 1e3:.2f} ms/frame "
+          f"= {per_frame / 0.1:.1%} of one core at 10 fps")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--revolutions", type=int, default=2000)
     ap.add_argument("--rvr-samples", type=int, default=20000)
     ap.add_argument("--live-seconds", type=float, default=5.0, help="0 skips the live run")
+    ap.add_argument("--detector-frames", type=int, default=300)
     args = ap.parse_args()
     bench_x4(args.revolutions)
     bench_rvr(args.rvr_samples)
+    bench_detector(args.detector_frames)
     if args.live_seconds > 0:
         bench_live(args.live_seconds)
 

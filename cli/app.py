@@ -164,11 +164,20 @@ def eval_map(
 def sim_command(
     scenarios: list[str] = typer.Argument(..., help="built-in scenario (thesis-1 … thesis-6) or run-file YAML; several allowed"),
     seeds: str = typer.Option("1", help="seeds, e.g. 1-10 or 1,4,7"),
-    workers: int = typer.Option(1, min=1, help="parallel worker processes (runs are spread over them)"),
+    workers: Optional[int] = typer.Option(
+        None, min=1, help="parallel worker processes (runs are spread over them; default 1); with --executor ray and no --ray-address, the CPUs of the local Ray (default: all)",
+    ),
     out: Path = typer.Option(Path("out"), "--out", "-o", help="output directory"),
     record: Optional[Path] = typer.Option(None, help="also record each run here: CARMEN logs and a ROS 2 bag (MCAP) for Foxglove / RViz, see docs/recordings.md"),
     odometry_only: bool = typer.Option(False, "--odometry-only", help="map at raw wheel-odometry poses instead of SLAM's"),
     set_: list[str] = typer.Option([], "--set", help="override a run-file key, e.g. faults.drop_probability=0.3"),
+    sweep: list[str] = typer.Option(
+        [], "--sweep", metavar="KEY=V1,V2,...", help="run every combination of these values of run-file keys (repeatable), e.g. protocol.threshold=2,4,8",
+    ),
+    force: bool = typer.Option(False, "--force", help="rerun the runs already done in --out (by default they are skipped)"),
+    yes: bool = typer.Option(False, "--yes", help="start a grid of 100000 runs or more without asking"),
+    executor: str = typer.Option("local", help="where the runs execute: local (this machine's processes) or ray (a Ray cluster)"),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", help="the Ray cluster's head, HOST:6379 (default: start a local Ray)"),
     progress: bool = typer.Option(True, help="show a progress bar"),
     serve: Optional[str] = typer.Option(None, "--serve", metavar="[HOST:]PORT", help=SERVE_HELP + "; with --workers > 1 and several runs, progress only"),
     animate: bool = typer.Option(False, "--animate", help="also write figures/animation.gif per run: the robots moving, their global maps growing"),
@@ -183,15 +192,30 @@ def sim_command(
         TimeRemainingColumn,
     )
 
-    from sim.batch import Job, parse_seeds, plan, run_batch
+    from sim.batch import EXECUTORS, BatchStopped, on_disk, parse_seeds, plan, run_batch
+    from sim.sweep import CONFIRM_RUNS, check_sweeps, grid_size, parse_sweeps, sweep_jobs
+    from sim.sweep_figures import write_sweep_figures
     from sim.tables import build_tables, markdown, write_tables
 
     try:
+        if executor not in EXECUTORS:
+            raise ValueError(f"--executor {executor!r}: use one of {', '.join(EXECUTORS)}")
+        if ray_address is not None and executor != "ray":
+            raise ValueError("--ray-address needs --executor ray")
         overrides = parse_overrides(set_)
         if odometry_only:
             overrides = deep_merge(overrides, {"swarm": {"pose_source": "odometry"}})
-        jobs = [Job(s, seed, overrides) for s in scenarios for seed in parse_seeds(seeds)]
-        steps = plan(jobs)
+        sweeps, seed_list = parse_sweeps(sweep), parse_seeds(seeds)
+        check_sweeps(scenarios, overrides, sweeps)
+        size = grid_size(len(scenarios), len(seed_list), sweeps)
+        if size >= CONFIRM_RUNS and not yes:
+            if not sys.stdin.isatty():
+                raise ValueError(f"{size} runs: pass --yes to start a grid this large")
+            typer.confirm(f"Start {size} runs?", abort=True)
+        jobs = sweep_jobs(scenarios, seed_list, overrides, sweeps)
+        plans = plan(jobs)
+        steps = [p.steps for p in plans]
+        reused = 0 if force else sum(on_disk(j, p, out, record, animate) is not None for j, p in zip(jobs, plans))
         done = [0] * len(jobs)
         show = progress and sys.stderr.isatty()
         bar = Progress(
@@ -199,22 +223,41 @@ def sim_command(
             TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), disable=not show,
         )
         with bar, _serving(serve, f"graphslam sim {' '.join(scenarios)}") as view:
-            task = bar.add_task(f"{len(jobs)} run(s)", total=sum(steps))
+            task = bar.add_task(f"0/{len(jobs)} run(s)", total=sum(steps))
 
             def advance(i: int, n: int) -> None:
                 bar.advance(task, n - done[i])
                 done[i] = n
+                finished = sum(d == total for d, total in zip(done, steps))
+                bar.update(task, description=f"{finished}/{len(jobs)} run(s)")
                 if view is not None:
                     view.set_progress(sum(done), sum(steps))
 
-            measures = run_batch(jobs, out, workers, record, advance, view=view, animate=animate)
+            measures = run_batch(
+                jobs, out, workers or 1, record, advance, view=view, animate=animate,
+                executor=executor, ray_address=ray_address, resume=not force, plans=plans,
+            )
         rows = build_tables(measures)
         write_tables(rows, out)
+        figures = write_sweep_figures(measures, [s.key for s in sweeps], out / "figures")
+    except BatchStopped as exc:
+        fail(str(exc), code=1)
+    except KeyboardInterrupt:
+        fail(f"interrupted: the finished runs in {out} are kept, rerun the command to resume", code=130)
     except USER_ERRORS as exc:
         fail(str(exc))
     typer.echo(markdown(rows), nl=False)
-    wall = sum(m["wall_time_s"] for m in measures)
-    typer.echo(f"\n{len(measures)} run(s), {wall:.1f} s of run time -> {out} (tables.md, tables.csv, tables.json)")
+    ran = [m for m in measures if "error" not in m]
+    wall = sum(m["wall_time_s"] for m in ran)
+    figured = f", {len(figures)} sweep figure(s) in figures/" if figures else ""
+    skipped = f" ({reused} already done in {out}, skipped; --force reruns them)" if reused else ""
+    typer.echo(f"\n{len(measures)} run(s){skipped}, {wall:.1f} s of run time -> {out} (tables.md, tables.csv, tables.json{figured})")
+    failed = [m for m in measures if "error" in m]
+    for m in failed:
+        label = f" {m['sweep']}" if m.get("sweep") else ""
+        typer.echo(f"error: {m['scenario']}{label} seed {m['seed']} failed every attempt: {m['error']}", err=True)
+    if failed:
+        raise typer.Exit(code=1)
 
 
 @app.command("swarm")

@@ -94,25 +94,25 @@ def cast_fans(
     bearing = (headings[:, None] + fan.angles[None, :]).ravel()  # world bearing of every ray
     ranges = np.full(n_src * fan.count, np.inf)
 
+    # every (source, obstacle) pair in reach is computed on its own, the others not at all
     seg = occluders.segments
     if len(seg):
-        w0 = seg[None, :, 0:2] - origins[:, None, :]  # (R, M, 2)
-        w1 = seg[None, :, 2:4] - origins[:, None, :]
-        a0 = np.arctan2(w0[..., 1], w0[..., 0])
-        span = np.arctan2(cross(w0, w1), np.einsum("...i,...i", w0, w1))  # signed angle a0 → a1
-        e = seg[:, 2:4] - seg[:, 0:2]
-        normal = np.arctan2(e[:, 0], -e[:, 1])  # bearing of the unit normal (-ey, ex) / |e|
-        offset = (w0[..., 0] * -e[:, 1] + w0[..., 1] * e[:, 0]) / np.hypot(e[:, 0], e[:, 1])
-        usable = (
-            (np.abs(offset) > EPS)
-            & (point_segment_distances(origins, seg) <= max_range)
-            & (occluders.segment_owner[None, :] != ids[:, None])
+        src, m = np.nonzero(
+            (point_segment_distances(origins, seg) <= max_range) & (occluders.segment_owner[None, :] != ids[:, None])
         )
-        start = np.where(span >= 0, a0, a0 + span) - headings[:, None]
-        pair, ray = _beams_in_arcs(start, np.abs(span), usable, fan)
+        e = seg[:, 2:4] - seg[:, 0:2]
+        w0 = seg[m, 0:2] - origins[src]
+        offset = (w0[:, 0] * -e[m, 1] + w0[:, 1] * e[m, 0]) / np.hypot(e[:, 0], e[:, 1])[m]
+        facing = np.abs(offset) > EPS  # a beam cannot meet a segment its origin lies on the line of
+        src, m, w0, offset = src[facing], m[facing], w0[facing], offset[facing]
+        w1 = seg[m, 2:4] - origins[src]
+        a0 = np.arctan2(w0[:, 1], w0[:, 0])
+        span = np.arctan2(cross(w0, w1), np.einsum("...i,...i", w0, w1))  # signed angle a0 → a1
+        start = np.where(span >= 0, a0, a0 + span) - headings[src]
+        pair, ray = _beams_in_arcs(start, np.abs(span), src, fan)
         if len(pair):
-            psi = np.broadcast_to(normal, offset.shape).ravel()[pair]
-            t = offset.ravel()[pair] / np.cos(bearing[ray] - psi)
+            normal = np.arctan2(e[:, 0], -e[:, 1])  # bearing of the unit normal (-ey, ex) / |e|
+            t = offset[pair] / np.cos(bearing[ray] - normal[m[pair]])
             ok = t > 0
             np.minimum.at(ranges, ray[ok], t[ok])
 
@@ -121,15 +121,15 @@ def cast_fans(
         w = dsc[None, :, 0:2] - origins[:, None, :]  # (R, C, 2)
         dist = np.hypot(w[..., 0], w[..., 1])
         radius = np.broadcast_to(dsc[:, 2], dist.shape)
-        outside = dist > radius
-        half = np.arcsin(np.clip(radius / np.where(outside, dist, 1.0), 0.0, 1.0))
-        usable = outside & (dist - radius <= max_range) & (occluders.disc_owner[None, :] != ids[:, None])
-        centre = np.arctan2(w[..., 1], w[..., 0])
-        pair, ray = _beams_in_arcs(centre - half - headings[:, None], 2.0 * half, usable, fan)
+        usable = (dist > radius) & (dist - radius <= max_range) & (occluders.disc_owner[None, :] != ids[:, None])
+        src, c = np.nonzero(usable)
+        d, rho, wc = dist[src, c], dsc[c, 2], w[src, c]
+        half = np.arcsin(np.clip(rho / d, 0.0, 1.0))
+        centre = np.arctan2(wc[:, 1], wc[:, 0])
+        pair, ray = _beams_in_arcs(centre - half - headings[src], 2.0 * half, src, fan)
         if len(pair):
-            d = dist.ravel()[pair]
-            b = d * np.cos(bearing[ray] - centre.ravel()[pair])
-            t = b - np.sqrt(np.maximum(b * b - d * d + radius.ravel()[pair] ** 2, 0.0))
+            b = d[pair] * np.cos(bearing[ray] - centre[pair])
+            t = b - np.sqrt(np.maximum(b * b - d[pair] * d[pair] + rho[pair] ** 2, 0.0))
             ok = t > 0
             np.minimum.at(ranges, ray[ok], t[ok])
 
@@ -137,23 +137,23 @@ def cast_fans(
     return ranges.reshape(n_src, fan.count)
 
 
-def _beams_in_arcs(start: np.ndarray, span: np.ndarray, usable: np.ndarray, fan: Fan) -> tuple[np.ndarray, np.ndarray]:
+def _beams_in_arcs(start: np.ndarray, span: np.ndarray, source: np.ndarray, fan: Fan) -> tuple[np.ndarray, np.ndarray]:
     """(pair, ray) index pairs for every beam whose bearing lies in ``[start, start + span]``.
 
-    ``start`` and ``span`` are ``(R, K)`` arcs in each source's frame; ``pair``
-    indexes them flattened, ``ray`` is ``source * fan.count + beam``. An arc may
-    wrap past the end of the fan, so it is cut into at most two beam intervals.
+    ``start`` and ``span`` are arcs in the frame of their ``source``; ``pair``
+    indexes them, ``ray`` is ``source * fan.count + beam``. An arc may wrap past
+    the end of the fan, so it is cut into at most two beam intervals.
     """
-    pair = np.flatnonzero(usable)
-    lo_angle = np.mod(start.ravel()[pair] - fan.angle_min, math.tau)
-    hi_angle = lo_angle + span.ravel()[pair]
+    lo_angle = np.mod(start - fan.angle_min, math.tau)
+    hi_angle = lo_angle + span
     tol = EPS * fan.count
+    # interval i is arc i up to the fan's end, interval n + i its part wrapped past it
     lo = np.concatenate((np.ceil(lo_angle / fan.increment - tol), np.zeros_like(lo_angle))).astype(np.int64)
     hi = np.concatenate((np.floor(hi_angle / fan.increment + tol), np.floor((hi_angle - math.tau) / fan.increment + tol)))
     hi = np.minimum(hi, fan.count - 1).astype(np.int64)
-    pair = np.concatenate((pair, pair))
     counts = np.maximum(hi - lo + 1, 0)
-    group = np.repeat(np.arange(len(counts)), counts)
-    beam = lo[group] + np.arange(len(group)) - np.repeat(np.cumsum(counts) - counts, counts)
-    source = pair[group] // usable.shape[1]
-    return pair[group], source * fan.count + beam
+    arc = np.arange(len(start))
+    first = np.cumsum(counts) - counts  # where each interval's beams start in the output
+    offset = np.concatenate((source, source)) * fan.count + lo - first
+    ray = np.repeat(offset, counts) + np.arange(first[-1] + counts[-1] if len(counts) else 0)
+    return np.repeat(np.concatenate((arc, arc)), counts), ray

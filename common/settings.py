@@ -48,6 +48,13 @@ def deep_merge(base: dict, overlay: dict) -> dict:
     return out
 
 
+def nested(key: str, value: Any) -> dict:
+    """``("faults.latency", 0.5)`` -> ``{"faults": {"latency": 0.5}}``."""
+    for part in reversed(key.strip().split(".")):
+        value = {part: value}
+    return value
+
+
 def parse_overrides(items: list[str]) -> dict:
     """``KEY.PATH=VALUE`` command-line overrides (VALUE read as YAML) -> a nested mapping."""
     merged: dict = {}
@@ -55,10 +62,7 @@ def parse_overrides(items: list[str]) -> dict:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. faults.drop_probability=0.3")
-        nested: object = yaml.safe_load(value)
-        for part in reversed(key.strip().split(".")):
-            nested = {part: nested}
-        merged = deep_merge(merged, nested)  # type: ignore[arg-type]
+        merged = deep_merge(merged, nested(key, yaml.safe_load(value)))
     return merged
 
 

@@ -110,3 +110,22 @@ class Scan:
         r = np.asarray(self.ranges, dtype=float)[ok]
         a = self.angles[ok]
         return np.column_stack((r * np.cos(a), r * np.sin(a)))
+
+
+@dataclass(frozen=True, slots=True)
+class Sighting:
+    """Another robot seen by the observer's camera: where its LEDs are, in the observer's body frame.
+
+    ``robot_id`` is who the camera takes it to be (None: it cannot tell);
+    ``confidence`` in (0, 1] weighs the sighting (1: a clean detection).
+    """
+
+    stamp: float
+    robot_id: int | None
+    range: float  # metres from the observer's centre
+    bearing: float  # radians, counter-clockwise from the observer's heading
+    confidence: float = 1.0
+
+    def position(self) -> np.ndarray:
+        """The seen robot's position in the observer's body frame."""
+        return np.array([self.range * math.cos(self.bearing), self.range * math.sin(self.bearing)])

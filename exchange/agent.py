@@ -5,6 +5,13 @@ State (thesis section 2.3): local map ``L`` (own scans), last accepted message
 "The swarm protocol"; the agent only reacts to what it is told (its own pose,
 its local map, "I see a robot now") and to what arrives on its transport.
 
+Frames: with ``frames: shared`` (the thesis) every robot's maps and poses are
+in one world frame. With ``frames: unknown`` each robot's frame is its own start
+pose; a peer's maps are ignored (``frame_unknown``) until ``exchange.frames``
+has confirmed that peer's frame in ours, and are then transformed into our frame
+before the distance gate, the RMSD gate and the merge. A peer's ``G`` already
+holds third robots' data in the peer's frame, so one transform per sender suffices.
+
 Gate reference: after the first acceptance ``R`` and ``A`` are the same image,
 so "compare with ``A`` while one message is accepted, with ``R`` from then on"
 is exactly "compare with ``R``" (``gate_reference="received"``, thesis ch. 3);
@@ -16,20 +23,25 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from common.types import Pose2, Sighting
 from exchange.codec import DEFAULT_MAX_PIXELS, decode, encode
 from exchange.footprint import Footprint, geometry_refusal
+from exchange.frames import FrameAligner, FrameAlignmentConfig
 from exchange.freshness import SequenceTracker, start_epoch
 from exchange.merge import merge, rmsd
 from exchange.messages import DecodeError, MapMessage, PoseMessage
 from exchange.signing import Ed25519Signing, Signing, swarm_signing
-from exchange.stats import AgentStats, Decision, Ignored
+from exchange.stats import AgentStats, Decision, FrameConfirmation, Ignored
 from exchange.transport import Transport
 from occupancy import MapImage
+from occupancy.transform import transform_map
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +52,7 @@ IGNORE_REASONS = (
     "too_many_sources",
     "no_pose",
     "no_own_pose",
+    "frame_unknown",
     "too_far",
     "bad_geometry",
     "merge_error",
@@ -83,6 +96,13 @@ class AgentConfig(BaseModel):
     merge: Literal["thesis", "keep_occupied"] = Field(
         "thesis", description="keep_occupied: walls seen by one map only survive the merge (beyond the thesis)"
     )
+    frames: Literal["shared", "unknown"] = Field(
+        "shared", description="shared: every robot knows the others' start poses (the thesis); unknown: each robot's "
+        "frame is its own start, peers' frames are estimated from sightings and map matching"
+    )
+    frame_alignment: FrameAlignmentConfig = Field(
+        default_factory=FrameAlignmentConfig, description="the peer-frame estimation of frames: unknown"
+    )
 
     @field_validator("swarm_id")
     @classmethod
@@ -124,10 +144,17 @@ class SwarmAgent:
     encoded and published under the lock, so they leave in sequence order.
     Received bytes are decoded outside the lock; the lock guards the state.
     ``grid_resolution`` is the robot's own cell size (``grid.resolution``): maps
-    of another are refused.
+    of another are refused. ``clock`` is this robot's clock, in the unit of its
+    own stamps, when its peers' stamps come from other clocks (robots on separate
+    machines): each peer's pose stamps are then moved onto it by the smallest
+    "received now minus sent" seen from that peer, that is the clock offset plus
+    the shortest delivery delay. None: every stamp is from one clock (simulator, replay).
     """
 
-    def __init__(self, robot_id: int, config: AgentConfig, transport: Transport, grid_resolution: float = 0.05) -> None:
+    def __init__(
+        self, robot_id: int, config: AgentConfig, transport: Transport, grid_resolution: float = 0.05,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
         self.robot_id = robot_id
         self.config = config
         self.grid_resolution = grid_resolution
@@ -148,6 +175,10 @@ class SwarmAgent:
         self._global: MapImage | None = None
         self._own_position: _Position | None = None
         self._peer_positions: dict[int, _Position] = {}
+        self._frames = FrameAligner(config.frame_alignment) if config.frames == "unknown" else None
+        self._clock = clock
+        self._clock_offsets: dict[int, float] = {}  # peer -> own clock minus the peer's, delivery delay included
+        self._confirmed_frames: dict[int, Pose2] = {}  # the frames last used, to log each new confirmation once
         transport.subscribe(self._on_map_bytes, self._on_pose_bytes)
 
     # --- the four maps ----------------------------------------------------
@@ -211,10 +242,22 @@ class SwarmAgent:
         with self._lock:
             return sorted(self._peer_positions)
 
-    def stats_snapshot(self) -> dict:
-        """``stats.to_dict()`` taken under the agent's lock (transports update stats from their threads)."""
+    def add_sighting(self, sighting: Sighting, own_pose: Pose2) -> None:
+        """The camera sees another robot; ``own_pose`` is this robot's pose (its own frame) at ``sighting.stamp``."""
         with self._lock:
-            return self.stats.to_dict()
+            self.stats.sightings += 1
+            if self._frames is not None and sighting.robot_id not in (None, self.robot_id):
+                self._frames.add_sighting(sighting, own_pose)
+                self._note_frame(sighting.robot_id, self._frames.frame(sighting.robot_id), sighting.stamp)
+
+    def stats_snapshot(self) -> dict:
+        """``stats.to_dict()`` taken under the agent's lock (transports update stats from their threads);
+        with ``frames: unknown`` also the frame alignment's state under ``frames``."""
+        with self._lock:
+            stats = self.stats.to_dict()
+            if self._frames is not None:
+                stats["frames"] = self._frames.stats()
+            return stats
 
     def close(self) -> None:
         """Close the transport; the agent's maps and statistics stay readable."""
@@ -264,6 +307,25 @@ class SwarmAgent:
         with self._lock:
             self.stats.poses_received += 1
             self._peer_positions[message.source_id] = _Position(message.x, message.y)
+            if self._frames is not None:
+                pose = Pose2(message.x, message.y, message.theta)
+                self._frames.add_peer_pose(message.source_id, self._own_clock_stamp(message), pose)
+
+    def _note_frame(self, source_id: int, frame: Pose2 | None, stamp: float) -> None:
+        """Log a peer's frame in the statistics each time it is confirmed anew (or refined)."""
+        if frame is None:
+            self._confirmed_frames.pop(source_id, None)
+        elif self._confirmed_frames.get(source_id) != frame:
+            self._confirmed_frames[source_id] = frame
+            self.stats.keep(self.stats.frame_confirmations, FrameConfirmation(stamp, source_id, frame.x, frame.y, frame.theta))
+
+    def _own_clock_stamp(self, message: PoseMessage) -> float:
+        """The message's stamp on this robot's clock (see the class docstring)."""
+        if self._clock is None:
+            return message.stamp
+        offset = min(self._clock() - message.stamp, self._clock_offsets.get(message.source_id, math.inf))
+        self._clock_offsets[message.source_id] = offset
+        return message.stamp + offset
 
     def _on_map_bytes(self, data: bytes, sender: str | None = None) -> None:
         try:
@@ -276,16 +338,16 @@ class SwarmAgent:
             with self._lock:
                 source = self.stats.source(message.source_id)
                 source.received += 1
-                reason = self._ignore_reason(message)
+                reason, image = self._screen(message)
                 if reason:
                     self._count_ignored(message.stamp, message.source_id, reason)
                     return
                 received, last_accepted, local = self._received, self._last_accepted, self._local
             try:  # the new state first, without the lock; committed only whole
-                value, accepted, reason = self._decide(message.image, received, last_accepted)
+                value, accepted, reason = self._decide(image, received, last_accepted)
                 new_received = new_global = None
                 if accepted:
-                    new_received = message.image if received is None else self._merge(received, message.image)
+                    new_received = image if received is None else self._merge(received, image)
                     new_global = self._global_of(new_received, local)
             except Exception as exc:  # noqa: BLE001 (any failure, a bug within the limits, keeps the old state)
                 log.warning("map from robot %d not merged: %s: %s", message.source_id, type(exc).__name__, exc)
@@ -293,7 +355,7 @@ class SwarmAgent:
                     self._count_ignored(message.stamp, message.source_id, "merge_error")
                 return
             with self._lock:
-                self._commit(message, value, accepted, reason, new_received, new_global, local)
+                self._commit(message, image, value, accepted, reason, new_received, new_global, local)
 
     def _count_refusal(self, exc: DecodeError) -> None:
         if exc.reason in _ADMISSION and exc.source_id is not None:
@@ -310,19 +372,29 @@ class SwarmAgent:
         self.stats.ignored[reason] += 1
         self.stats.keep(self.stats.ignored_messages, Ignored(stamp, source_id, reason))
 
-    def _ignore_reason(self, message: MapMessage) -> str | None:
+    def _screen(self, message: MapMessage) -> tuple[str | None, MapImage]:
+        """Why the message is not considered (None: it is), and its map in this robot's frame."""
         if message.source_id == self.robot_id:
-            return "own_id"
+            return "own_id", message.image
         if self._own_position is None:
-            return "no_own_pose"
+            return "no_own_pose", message.image
         peer = self._peer_positions.get(message.source_id)
         if peer is None:
-            return "no_pose"
+            return "no_pose", message.image
+        image = message.image
+        if self._frames is not None:
+            frame = self._frames.check_map(message.source_id, image, self._local, message.stamp)
+            self._note_frame(message.source_id, frame, message.stamp)
+            if frame is None:
+                return "frame_unknown", image
+            image = transform_map(image, frame)
+            x, y = frame.transform_points(np.array([[peer.x, peer.y]]))[0]
+            peer = _Position(float(x), float(y))
         if math.hypot(peer.x - self._own_position.x, peer.y - self._own_position.y) > self.config.max_distance:
-            return "too_far"
-        if self._geometry_refusal(Footprint.of(message.image)):  # again: L may have grown since the decode
-            return "bad_geometry"
-        return None
+            return "too_far", image
+        if self._geometry_refusal(Footprint.of(image)):  # again: L may have grown since the decode
+            return "bad_geometry", image
+        return None, image
 
     def _decide(self, image: MapImage, received: MapImage | None, last_accepted: MapImage | None):
         if received is None:
@@ -331,7 +403,7 @@ class SwarmAgent:
         accepted = value >= self.config.threshold
         return value, accepted, "rmsd>=threshold" if accepted else "rmsd<threshold"
 
-    def _commit(self, message, value, accepted, reason, new_received, new_global, local) -> None:
+    def _commit(self, message, image, value, accepted, reason, new_received, new_global, local) -> None:
         self.stats.keep(self.stats.decisions, Decision(message.stamp, message.source_id, value, accepted, reason))
         source = self.stats.per_source[message.source_id]
         source.considered += 1
@@ -342,7 +414,7 @@ class SwarmAgent:
         if self.stats.first_accepted_stamp is None:
             self.stats.first_accepted_stamp = message.stamp
         self._received = new_received
-        self._last_accepted = message.image
+        self._last_accepted = image
         # L changed while merging: G from the new R and the current L
         self._global = new_global if self._local is local else self._global_of(new_received, self._local)
 

@@ -37,6 +37,17 @@ class Ignored:
     reason: str
 
 
+@dataclass(frozen=True)
+class FrameConfirmation:
+    """A peer's frame confirmed (``frames: unknown``): the peer's start pose in this robot's frame from ``stamp`` on."""
+
+    stamp: float
+    source: int
+    x: float
+    y: float
+    theta: float
+
+
 @dataclass
 class AgentStats:
     """What the agent did with the messages it got (the numbers behind the thesis' Tables 4.1 and 5.1).
@@ -50,16 +61,18 @@ class AgentStats:
     decode_errors: Counter[str] = field(default_factory=Counter)
     decisions: list[Decision] = field(default_factory=list)
     ignored_messages: list[Ignored] = field(default_factory=list)
+    frame_confirmations: list[FrameConfirmation] = field(default_factory=list)
     first_accepted_stamp: float | None = None
     maps_sent: int = 0
     poses_received: int = 0
+    sightings: int = 0  # other robots seen by the camera (the frame alignment's input)
     history: int = 100
 
     def source(self, source_id: int) -> SourceStats:
         return self.per_source.setdefault(source_id, SourceStats())
 
-    def keep(self, entries: list, entry: Decision | Ignored) -> None:
-        """Append to ``decisions`` or ``ignored_messages``, dropping all but the last ``history``."""
+    def keep(self, entries: list, entry: Decision | Ignored | FrameConfirmation) -> None:
+        """Append to ``decisions``, ``ignored_messages`` or ``frame_confirmations``, dropping all but the last ``history``."""
         entries.append(entry)
         if len(entries) > self.history:
             del entries[: len(entries) - self.history]
@@ -92,6 +105,7 @@ class AgentStats:
             "first_accepted_stamp": self.first_accepted_stamp,
             "maps_sent": self.maps_sent,
             "poses_received": self.poses_received,
+            "sightings": self.sightings,
             "per_source": {
                 str(source): {
                     "received": s.received,
@@ -104,4 +118,5 @@ class AgentStats:
             },
             "decisions": [asdict(d) for d in self.decisions],
             "ignored_messages": [asdict(i) for i in self.ignored_messages],
+            "frame_confirmations": [asdict(c) for c in self.frame_confirmations],
         }

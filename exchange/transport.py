@@ -12,7 +12,6 @@ import heapq
 import itertools
 import random
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 #: ``handler(data)``, or ``handler(data, sender)`` where the transport knows who sent it (the robot id
@@ -37,13 +36,8 @@ class Transport(Protocol):
         """Stop sending and receiving."""
 
 
-@dataclass(order=True)
-class _Delivery:
-    due: float
-    order: int
-    receiver: int = field(compare=False)
-    kind: Kind = field(compare=False)
-    data: bytes = field(compare=False)
+#: a queued message: (due, publish order, receiver, kind, data); tuples order by due, then publish order
+_Delivery = tuple[float, int, int, Kind, bytes]
 
 
 class InProcessBus:
@@ -86,11 +80,12 @@ class InProcessBus:
     def deliver_due(self, now: float) -> int:
         """Deliver every queued message due at ``now``; return how many were delivered."""
         count = 0
-        while self._queue and self._queue[0].due <= now:
-            delivery = heapq.heappop(self._queue)
-            endpoint = self._endpoints.get(delivery.receiver)
+        queue = self._queue
+        while queue and queue[0][0] <= now:
+            _, _, receiver, kind, data = heapq.heappop(queue)
+            endpoint = self._endpoints.get(receiver)
             if endpoint is not None:
-                endpoint.deliver(delivery.kind, delivery.data)
+                endpoint.deliver(kind, data)
                 count += 1
         self.delivered += count
         return count
@@ -103,11 +98,11 @@ class InProcessBus:
             if self.drop_probability and self._rng.random() < self.drop_probability:
                 self.dropped += 1
                 continue
-            heapq.heappush(self._queue, _Delivery(stamp + self.latency, next(self._order), receiver, kind, data))
+            heapq.heappush(self._queue, (stamp + self.latency, next(self._order), receiver, kind, data))
 
     def _detach(self, robot_id: int) -> None:
         self._endpoints.pop(robot_id, None)
-        self._queue = [d for d in self._queue if d.receiver != robot_id]
+        self._queue = [d for d in self._queue if d[2] != robot_id]
         heapq.heapify(self._queue)
 
 

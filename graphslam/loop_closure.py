@@ -163,8 +163,8 @@ class LoopCloser:
         """The keyframes around ``candidate`` among ``keyframe_points`` (only old ones: never the current scan's own)."""
         n = self.config.submap_keyframes
         submap = PointMap(self.config.registration, radius=1e6)  # a submap is small: nothing is dropped by distance
-        for i in range(max(0, candidate - n), min(len(keyframe_points), candidate + n + 1)):
-            submap.add(Pose2(*poses[i]).transform_points(keyframe_points[i]))
+        span = range(max(0, candidate - n), min(len(keyframe_points), candidate + n + 1))
+        submap.add(np.vstack([Pose2(*poses[i]).transform_points(keyframe_points[i]) for i in span]))
         return submap
 
     def _closure(self, k: int, candidate: int, alignment: Alignment, guess: Pose2, searched: bool) -> LoopClosure:
@@ -173,7 +173,7 @@ class LoopCloser:
     def _plain(self, k, candidate, points, submap: PointMap, guess: Pose2) -> LoopClosure | None:
         """ICP from the estimate, accepted only when it barely moves it."""
         c = self.config
-        start = self._registrar.align(points, submap, guess, c.coarse_correspondence_distance, c.coarse_kernel).pose
+        start = self._registrar.refine(points, submap, guess, c.coarse_correspondence_distance, c.coarse_kernel)
         fine = self._registrar.align(points, submap, start)
         moved = guess.between(fine.pose)
         small_t, small_r = c.small_correction

@@ -13,7 +13,9 @@ pipeline is 3-D and deskews); pyproject pins the versions that expose them and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property, partial
 
 import numpy as np
 from kiss_icp.pybind import kiss_icp_pybind
@@ -46,14 +48,25 @@ class RegistrationConfig(BaseModel):
     )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, eq=False)
 class Alignment:
-    """Outcome of one registration: ``pose`` of the scan frame in the map frame."""
+    """Outcome of one registration: ``pose`` of the scan frame in the map frame.
+
+    The information matrix is computed on first use: most scans become no keyframe and
+    most loop-closure attempts fail, and neither needs it. It is computed on the map's
+    k-d tree of the registration (a tree is replaced, never changed, when the map
+    changes), so it is the same whenever it is asked for.
+    """
 
     pose: Pose2
     fitness: float
-    information: np.ndarray  # 3×3, in the scan frame (GTSAM's Pose2 tangent space)
     ok: bool
+    compute_information: Callable[[], np.ndarray] = field(default=lambda: np.zeros((3, 3)), repr=False)
+
+    @cached_property
+    def information(self) -> np.ndarray:
+        """3×3, in the scan frame (GTSAM's Pose2 tangent space)."""
+        return self.compute_information()
 
 
 def lift(points: np.ndarray) -> np.ndarray:
@@ -78,8 +91,11 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     if voxel <= 0 or len(points) == 0:
         return points
     keys = np.floor(points / voxel).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
-    return points[np.sort(first)]
+    order = np.lexsort((keys[:, 1], keys[:, 0]))  # stable: a voxel's points keep the scan order
+    grouped = keys[order]
+    first = np.ones(len(order), bool)
+    first[1:] = (grouped[1:] != grouped[:-1]).any(axis=1)
+    return points[np.sort(order[first])]
 
 
 class PointMap:
@@ -122,7 +138,8 @@ class PointMap:
     def tree(self) -> cKDTree:
         if self._tree is None:
             pts = self.points()
-            self._tree = cKDTree(pts if len(pts) else np.zeros((1, 2)) + np.inf)
+            # a tree lives for a few queries only: the unbalanced, uncompacted build is half the time
+            self._tree = cKDTree(pts if len(pts) else np.zeros((1, 2)) + np.inf, balanced_tree=False, compact_nodes=False)
         return self._tree
 
 
@@ -140,6 +157,23 @@ class Registrar:
     def prepare(self, points: np.ndarray) -> np.ndarray:
         return voxel_downsample(points, self.config.scan_voxel_size)
 
+    def refine(
+        self, points: np.ndarray, target: PointMap, guess: Pose2, correspondence_distance: float | None = None,
+        kernel: float | None = None,
+    ) -> Pose2:
+        """ICP alone, without the fitness: ``guess`` moved onto ``target`` (unmoved when there is too little to match)."""
+        cfg = self.config
+        if len(points) < cfg.min_points or target.empty():
+            return guess
+        result = self._icp._align_points_to_map(
+            points=kiss_icp_pybind._Vector3dVector(lift(points)),
+            voxel_map=target.voxel_map,
+            initial_guess=pose_to_matrix(guess),
+            max_correspondance_distance=correspondence_distance or cfg.correspondence_distance,
+            kernel=kernel or cfg.kernel,
+        )
+        return matrix_to_pose(np.asarray(result))
+
     def align(
         self,
         points: np.ndarray,
@@ -148,22 +182,18 @@ class Registrar:
         correspondence_distance: float | None = None,
         kernel: float | None = None,
     ) -> Alignment:
+        """ICP from ``guess`` and the fitness of its result (see :class:`Alignment`)."""
         cfg = self.config
         if len(points) < cfg.min_points or target.empty():
-            return Alignment(guess, 0.0, np.zeros((3, 3)), False)
-        result = self._icp._align_points_to_map(
-            points=kiss_icp_pybind._Vector3dVector(lift(points)),
-            voxel_map=target.voxel_map,
-            initial_guess=pose_to_matrix(guess),
-            max_correspondance_distance=correspondence_distance or cfg.correspondence_distance,
-            kernel=kernel or cfg.kernel,
-        )
-        pose = matrix_to_pose(np.asarray(result))
-        fitness, information = self.evaluate(points, target, pose)
-        return Alignment(pose, fitness, information, fitness >= cfg.min_fitness)
+            return Alignment(guess, 0.0, False)
+        pose = self.refine(points, target, guess, correspondence_distance, kernel)
+        tree = target.tree()
+        dist, _ = tree.query(pose.transform_points(points), distance_upper_bound=cfg.inlier_distance)
+        fitness = float(np.isfinite(dist).mean())  # the inlier fraction
+        return Alignment(pose, fitness, fitness >= cfg.min_fitness, partial(self.information, points, tree, pose))
 
-    def evaluate(self, points: np.ndarray, target: PointMap, pose: Pose2) -> tuple[float, np.ndarray]:
-        """Inlier fraction and information matrix of ``points`` placed at ``pose``.
+    def information(self, points: np.ndarray, tree: cKDTree, pose: Pose2) -> np.ndarray:
+        """Information matrix of ``points`` placed at ``pose`` against the map points of ``tree``.
 
         Point-to-line: each inlier's residual is its distance to the wall through its
         map neighbours, along that wall's normal ``nᵢ``, so its Jacobian
@@ -173,29 +203,25 @@ class Registrar:
         in the scan frame.
         """
         cfg = self.config
+        if tree.n < cfg.normal_neighbours or not len(points):
+            return np.zeros((3, 3))
         world = pose.transform_points(points)
-        dist, _ = target.tree().query(world, distance_upper_bound=cfg.inlier_distance)
-        inlier = np.isfinite(dist)
-        fitness = float(inlier.mean()) if len(points) else 0.0
-        normals, residuals, ok = self._normals(target, world[inlier])
+        dist, idx = tree.query(world, k=cfg.normal_neighbours)
+        inlier = dist[:, 0] < cfg.inlier_distance  # the nearest neighbour decides, as distance_upper_bound does
+        normals, residuals, ok = self._normals(tree, world[inlier], idx[inlier])
         p = points[inlier][ok]
         if len(p) < 3:
-            return fitness, np.zeros((3, 3))
+            return np.zeros((3, 3))
         c, si = math.cos(pose.theta), math.sin(pose.theta)
         n = normals[ok] @ np.array([[c, -si], [si, c]])  # the normals in the scan frame
         jac = np.column_stack((n, n[:, 1] * p[:, 0] - n[:, 0] * p[:, 1]))  # nᵀ [I | perp(p)]
         sigma = max(cfg.sigma_floor, float(np.sqrt(np.mean(residuals[ok] ** 2))))
-        information = jac.T @ jac / len(p) * min(cfg.effective_points, len(p)) / sigma**2
-        return fitness, information
+        return jac.T @ jac / len(p) * min(cfg.effective_points, len(p)) / sigma**2
 
-    def _normals(self, target: PointMap, world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Unit wall normals at ``world`` points from their map neighbours, the point-to-line
-        residuals, and which points have a line-like neighbourhood."""
-        k = self.config.normal_neighbours
-        tree = target.tree()
-        if len(world) == 0 or tree.n < k:
-            return np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool)
-        _, idx = tree.query(world, k=k)
+    @staticmethod
+    def _normals(tree: cKDTree, world: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit wall normals at ``world`` points from their map neighbours ``idx`` in ``tree``, the
+        point-to-line residuals, and which points have a line-like neighbourhood."""
         nb = tree.data[idx]  # (N, k, 2)
         centre = nb.mean(axis=1)
         d = nb - centre[:, None, :]

@@ -219,9 +219,12 @@ class GraphSlam:
             start = len(travel) - 1
             while start > 0 and travel[-1] - travel[start - 1] <= self.config.frontend.local_map_travel:
                 start -= 1
+            batch, seeded = [], False  # one add of the keyframes in order is the same as one add each
             for kf in self.keyframes[start:]:
-                if kf.in_local_map or self._local_map.empty():
-                    self._local_map.add(self._kf_pose(kf.index).transform_points(kf.points))
+                if kf.in_local_map or not seeded:
+                    batch.append(self._kf_pose(kf.index).transform_points(kf.points))
+                    seeded = seeded or len(kf.points) > 0
+            self._local_map.add(np.vstack(batch))
         elif keyframe.in_local_map or self._local_map.empty():
             self._local_map.add(self._kf_pose(-1).transform_points(keyframe.points))
 

@@ -1,5 +1,6 @@
 """On-robot drivers: YDLidar X4 and Sphero RVR over serial, OAK-D robot detector."""
 
+from hardware.detection import Detection
 from hardware.rvr import (
     RvrConfig,
     RvrError,
@@ -18,7 +19,7 @@ from hardware.ydlidar import (
     YdlidarX4,
 )
 
-_OAKD = {"DetectorConfig", "Detection", "OakdConfig", "OakdDetector", "OakdError", "count_red_pixels", "detect_robot"}
+_OAKD = {"DetectorConfig", "OakdConfig", "OakdDetector", "OakdError", "count_red_pixels", "detect_robot"}
 
 
 def __getattr__(name: str):
@@ -31,6 +32,7 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "Detection",
     "RevolutionAssembler",
     "RvrConfig",
     "RvrError",

@@ -1,23 +1,29 @@
-"""OAK-D robot detector: red pixels in an observation window of the colour camera (the thesis' method).
+"""OAK-D robot detector: red pixels in an observation window of the colour camera (the thesis' method),
+and where the red robot is from the stereo depth.
 
 The other robots show all-red LEDs; a robot is "seen" when the window of the frame
 holds at least ``min_red_pixels`` pixels inside one of the red HSV ranges (OpenCV
-hue is 0..180, red wraps around 0, hence two ranges). ``count_red_pixels`` and
-``detect_robot`` are pure functions on BGR frames; ``OakdDetector`` feeds them from a
-depthai v3 pipeline (``dai.node.Camera`` → ``requestOutput`` → ``createOutputQueue``).
+hue is 0..180, red wraps around 0, hence two ranges). With a depth frame aligned to
+the colour frame the detection also carries a sighting: the red blob's range and
+bearing (``hardware.blob_position``). ``count_red_pixels``, ``detect_robot`` and
+``detect`` are pure functions on frames; ``OakdDetector`` feeds them from a depthai v3
+pipeline: ``dai.node.Camera`` → ``requestOutput`` (colour) and ``dai.node.StereoDepth``
+aligned to the colour socket (depth), paired by a ``dai.node.Sync`` (``sync_outputs``).
+Depth is used on the host, so a replay of colour plus depth frames tests the same code.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from datetime import timedelta
 
 import cv2
 import depthai as dai
 import numpy as np
 from pydantic import BaseModel, Field, model_validator
+
+from hardware.blob_position import SpatialConfig, largest_blob, locate
+from hardware.detection import Detection
 
 
 class OakdError(Exception):
@@ -60,30 +66,53 @@ class DetectorConfig(BaseModel):
     window: ObservationWindow = ObservationWindow()
     red_ranges: tuple[HsvRange, ...] = RED
     min_red_pixels: int = Field(300, ge=1, description="red pixels in the window that mean a robot")
+    spatial: SpatialConfig = SpatialConfig()
 
 
-def count_red_pixels(frame_bgr: np.ndarray, window: ObservationWindow, hsv_ranges: Sequence[HsvRange]) -> int:
-    """Pixels of the window inside any of the HSV ranges."""
+def red_mask(frame_bgr: np.ndarray, window: ObservationWindow, hsv_ranges: Sequence[HsvRange]) -> np.ndarray:
+    """The frame's pixels inside the window and any of the HSV ranges (full-frame bool mask)."""
     frame = np.asarray(frame_bgr)
     if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3 or frame.size == 0:
         raise OakdError(f"expected an H×W×3 uint8 BGR frame, got {frame.dtype} {frame.shape}")
     x0, y0, x1, y1 = window.pixels(frame.shape[1], frame.shape[0])
     hsv = cv2.cvtColor(np.ascontiguousarray(frame[y0:y1, x0:x1]), cv2.COLOR_BGR2HSV)
-    mask = np.zeros(hsv.shape[:2], dtype=np.uint8)
+    mask = np.zeros(frame.shape[:2], dtype=bool)
     for r in hsv_ranges:
-        mask |= cv2.inRange(hsv, np.array(r.lower, np.uint8), np.array(r.upper, np.uint8))
-    return int(cv2.countNonZero(mask))
+        mask[y0:y1, x0:x1] |= cv2.inRange(hsv, np.array(r.lower, np.uint8), np.array(r.upper, np.uint8)) > 0
+    return mask
+
+
+def count_red_pixels(frame_bgr: np.ndarray, window: ObservationWindow, hsv_ranges: Sequence[HsvRange]) -> int:
+    """Pixels of the window inside any of the HSV ranges."""
+    return int(np.count_nonzero(red_mask(frame_bgr, window, hsv_ranges)))
 
 
 def detect_robot(frame_bgr: np.ndarray, config: DetectorConfig) -> bool:
     return count_red_pixels(frame_bgr, config.window, config.red_ranges) >= config.min_red_pixels
 
 
-@dataclass(frozen=True, slots=True)
-class Detection:
-    stamp: float
-    red_pixels: int
-    robot_seen: bool
+def depth_fits(depth_mm: np.ndarray, frame_shape: tuple[int, ...]) -> bool:
+    """Whether a depth frame is a numeric H×W image of the colour frame's size (aligned to it)."""
+    depth = np.asarray(depth_mm)
+    return depth.ndim == 2 and np.issubdtype(depth.dtype, np.number) and depth.shape == tuple(frame_shape[:2])
+
+
+def detect(frame_bgr: np.ndarray, depth_mm: np.ndarray | None, config: DetectorConfig, stamp: float) -> Detection:
+    """The detection on one colour frame and its aligned depth frame (None: no depth, no sighting).
+
+    ``OakdError`` for a colour frame that is not BGR; ``depth_mm`` must be ``depth_fits``.
+    """
+    return detect_on_mask(red_mask(frame_bgr, config.window, config.red_ranges), depth_mm, config, stamp)
+
+
+def detect_on_mask(mask: np.ndarray, depth_mm: np.ndarray | None, config: DetectorConfig, stamp: float) -> Detection:
+    """``detect`` from the frame's ``red_mask``."""
+    red = int(np.count_nonzero(mask))
+    seen = red >= config.min_red_pixels
+    sighting = None
+    if seen and depth_mm is not None:
+        sighting = locate(largest_blob(mask), np.asarray(depth_mm), config.spatial, stamp)
+    return Detection(stamp, red, seen, sighting)
 
 
 class CameraConfig(BaseModel):
@@ -91,6 +120,8 @@ class CameraConfig(BaseModel):
     height: int = 400
     fps: float = 10.0
     socket: str = Field("CAM_A", description="dai.CameraBoardSocket name of the colour camera")
+    depth: bool = Field(True, description="stereo depth aligned to the colour camera, for the sighting's range")
+    sync_threshold_s: float = Field(0.05, gt=0, description="colour and depth frames this close in time are a pair")
 
 
 class OakdConfig(BaseModel):
@@ -98,22 +129,40 @@ class OakdConfig(BaseModel):
     detector: DetectorConfig = DetectorConfig()
 
 
+def sync_outputs(pipeline: dai.Pipeline, colour: dai.Node.Output, depth: dai.Node.Output, threshold_s: float,
+                 on_host: bool = False) -> dai.Node.Output:
+    """A ``Sync`` node's output pairing ``colour`` and ``depth`` frames (a ``MessageGroup`` with both names)."""
+    sync = pipeline.create(dai.node.Sync)
+    sync.setRunOnHost(on_host)
+    sync.setSyncThreshold(timedelta(seconds=threshold_s))
+    colour.link(sync.inputs["colour"])
+    depth.link(sync.inputs["depth"])
+    return sync.out
+
+
 class OakdDetector:
     """Latest-frame robot detection on an OAK-D (or on any depthai frame output).
 
     ``open()`` builds the live pipeline on the first OAK device; ``attach(pipeline,
-    output)`` uses any ImgFrame output of an existing pipeline instead (a replay, a
-    host node). ``poll()`` processes the newest queued frame, skipping older ones.
+    output)`` uses an output of an existing pipeline instead (a replay, a host node):
+    colour ``ImgFrame``s, or ``MessageGroup``s of ``colour`` and aligned ``depth``
+    (``sync_outputs``). ``poll()`` processes the newest queued frame, skipping older
+    ones. Frames that cannot be used are counted: ``bad_frames`` (no BGR colour
+    frame: no detection), ``bad_depth`` (a depth frame of another size or kind: a
+    detection without sighting) and ``no_depth`` (a robot seen whose blob has too
+    few valid depths: a detection without sighting).
     """
 
-    def __init__(self, config: OakdConfig | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, config: OakdConfig | None = None) -> None:
         self.config = config or OakdConfig()
-        self._clock = clock
         self._pipeline: dai.Pipeline | None = None
         self._queue: dai.MessageQueue | None = None
         self._owns_pipeline = False
         self.frames = 0
         self.bad_frames = 0
+        self.bad_depth = 0
+        self.no_depth = 0
+        self.sightings = 0
         self.latest: Detection | None = None
 
     def __enter__(self) -> OakdDetector:
@@ -135,6 +184,11 @@ class OakdDetector:
             pipeline = dai.Pipeline()
             camera = pipeline.create(dai.node.Camera).build(socket)
             output = camera.requestOutput((cam_cfg.width, cam_cfg.height), dai.ImgFrame.Type.BGR888i, fps=cam_cfg.fps)
+            if cam_cfg.depth:
+                stereo = pipeline.create(dai.node.StereoDepth).build(True, fps=cam_cfg.fps)
+                stereo.setDepthAlign(socket)  # depth pixels on the colour camera's pixels
+                stereo.setOutputSize(cam_cfg.width, cam_cfg.height)
+                output = sync_outputs(pipeline, output, stereo.depth, cam_cfg.sync_threshold_s)
             self.attach(pipeline, output)
             pipeline.start()
         except RuntimeError as exc:
@@ -160,17 +214,39 @@ class OakdDetector:
             raise OakdError(f"camera stream failed: {exc}") from exc
         if not frames:
             return None
+        colour, depth = _colour_and_depth(frames[-1])
         try:
-            red = count_red_pixels(frames[-1].getCvFrame(), self.config.detector.window, self.config.detector.red_ranges)
+            image = None if colour is None else colour.getCvFrame()
+            mask = red_mask(image, self.config.detector.window, self.config.detector.red_ranges)
         except OakdError:
             self.bad_frames += 1
             return None
+        if depth is not None and not depth_fits(depth, mask.shape):
+            self.bad_depth += 1
+            depth = None
+        # the capture time: depthai's host clock is the steady clock, time.monotonic() (the runtime's)
+        detection = detect_on_mask(mask, depth, self.config.detector, colour.getTimestamp().total_seconds())
         self.frames += 1
-        self.latest = Detection(self._clock(), red, red >= self.config.detector.min_red_pixels)
-        return self.latest
+        self.sightings += detection.sighting is not None
+        self.no_depth += detection.robot_seen and depth is not None and detection.sighting is None
+        self.latest = detection
+        return detection
+
+    def stats(self) -> dict[str, int]:
+        return {"frames": self.frames, "bad_frames": self.bad_frames, "bad_depth": self.bad_depth,
+                "no_depth": self.no_depth, "sightings": self.sightings}
 
     def close(self) -> None:
         pipeline, self._pipeline, self._queue = self._pipeline, None, None
         if pipeline is not None and self._owns_pipeline and pipeline.isRunning():
             pipeline.stop()
         self._owns_pipeline = False
+
+
+def _colour_and_depth(message: dai.ImgFrame | dai.MessageGroup) -> tuple[dai.ImgFrame | None, np.ndarray | None]:
+    """The colour frame and the depth image (None: none came) of one queued message."""
+    if not isinstance(message, dai.MessageGroup):
+        return message, None
+    names = set(message.getMessageNames())
+    colour = message["colour"] if "colour" in names else None
+    return colour, message["depth"].getFrame() if "depth" in names else None

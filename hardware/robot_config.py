@@ -24,21 +24,29 @@ class RobotSection(BaseModel):
 
     id: int = Field(0, ge=0, description="this robot's id in the swarm (protocol.swarm_ids lists them all)")
     initial_pose: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0), description="known start pose x, y, theta in the shared world frame"
+        (0.0, 0.0, 0.0), description="known start pose x, y, theta in the shared world frame (protocol.frames: "
+        "shared); with frames: unknown the robot's frame is its start, so it must stay 0, 0, 0"
     )
 
 
 class CameraSection(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    mode: Literal["oakd", "always", "never"] = Field(
-        "oakd", description="oakd: red-LED detection on the OAK-D; always: a stand-in that sees a robot every "
-        "detect_interval_s (tests, demos); never: no camera, the robot only receives"
+    mode: Literal["oakd", "fake", "always", "never"] = Field(
+        "oakd", description="oakd: red-LED detection and stereo depth on the OAK-D; fake: the fake camera of the fake "
+        "devices at link; always: a stand-in that sees a robot every detect_interval_s, without position (tests, "
+        "demos); never: no camera, the robot only receives"
+    )
+    link: str | None = Field(None, description="fake: the fake camera's port (python -m hardware.fakes swarm)")
+    identity: Literal["sole_peer", "none"] = Field(
+        "sole_peer", description="whose a sighting is (all LEDs are red): sole_peer: the only other robot of "
+        "protocol.swarm_ids, else the only peer heard; none: always unidentified"
     )
     detect_interval_s: float = Field(0.5, gt=0, description="look for a robot this often (each sighting publishes G)")
     stall_timeout_s: float = Field(5.0, gt=0, description="no camera frame for this long = camera lost")
     oakd: dict[str, Any] = Field(
-        default_factory=dict, description="hardware.oakd.OakdConfig: camera (size, fps, socket) and detector settings"
+        default_factory=dict, description="hardware.oakd.OakdConfig: camera (size, fps, socket, depth) and detector "
+        "settings (window, threshold, spatial: intrinsics, mounting, depth range)"
     )
 
 
@@ -107,6 +115,11 @@ class RobotConfig(NodeConfig):
         if ids is not None and self.robot.id not in ids:
             raise ValueError(f"robot.id {self.robot.id} is not in protocol.swarm_ids {ids}")
         self.protocol.signing(self.robot.id)  # Ed25519: this robot's private key must be the one listed for it
+        if self.protocol.frames == "unknown" and any(self.robot.initial_pose):
+            raise ValueError("robot.initial_pose must be 0, 0, 0 with protocol.frames: unknown (each robot's world "
+                             "frame is its own start pose)")
+        if self.camera.mode == "fake" and not self.camera.link:
+            raise ValueError("camera.link: the fake camera's port is needed with camera.mode: fake")
         if self.camera.mode == "oakd" and self.camera.oakd:  # depthai is imported only to check real settings
             from hardware.oakd import OakdConfig
 

@@ -6,7 +6,9 @@ back-off when the device dies (``hardware.supervision``). The main loop owns
 everything else: it feeds the robot's ``SwarmNode`` (online graph SLAM), which
 shares the pose estimate on every scan, re-rasterises the local map every
 ``protocol.map_update_interval`` and publishes the global map when the detector
-sees a robot; it decides the next wheel command (ballistic random walk with
+sees a robot, and takes the camera's sightings (``hardware.camera_feed``: range and
+bearing, attributed by the identity rule) for the peer frames of ``protocol.frames:
+unknown``; it decides the next wheel command (ballistic random walk with
 lidar obstacle avoidance, external commands, or none), and writes the maps, the
 trajectory and the statistics to the output directory periodically and on stop
 (Ctrl-C, SIGTERM, ``--duration``), so a stop loses nothing.
@@ -45,13 +47,14 @@ import numpy as np
 
 from common.types import Odometry, Pose2, Scan
 from exchange.transport import Transport
+from hardware.camera_feed import CameraFeed
 from hardware.driving import ExternalCommands, LidarRandomWalk
 from hardware.fatal import FATAL_EXIT_S, RobotFatalError, arm_exit_watchdog, best_effort
 from hardware.odometry_stitch import OdometryStitcher
 from hardware.robot_config import RobotConfig
 from hardware.rvr import RvrError, SpheroRvr
 from hardware.status import ScanRate, Status, format_status
-from hardware.supervision import DeviceLink, detection_stream
+from hardware.supervision import DeviceLink
 from hardware.ydlidar import YdlidarError, YdlidarX4
 from node.live_state import RunFeed
 from node.live_view import LiveView
@@ -84,30 +87,18 @@ class RobotRuntime:
         rc = config.robot
         if transport is None:
             transport = self._zenoh_transport()
-        self.node = SwarmNode(rc.id, _with_kept_epoch(config), transport, Pose2(*rc.initial_pose))
+        self.node = SwarmNode(rc.id, _with_kept_epoch(config), transport, Pose2(*rc.initial_pose), clock=time.monotonic)
         self.lidar = YdlidarX4(config.lidar)
         self.rvr = SpheroRvr(config.rvr)
-        self.detector = self._oakd_detector() if config.camera.mode == "oakd" else None
         stop, rec = self.stop_event, config.reconnect
+        self.camera = CameraFeed(config.camera, rec, stop, rc.id, config.protocol.swarm_ids)
         self.links = {
             "lidar": DeviceLink("lidar", self.lidar.open, self.lidar.scans, self.lidar.close, (YdlidarError,), rec, stop, 8),
             "rvr": DeviceLink("rvr", self.rvr.open, self._stitched_odometry, self.rvr.close, (RvrError,), rec, stop,
                               256),
         }
-        if self.detector is not None:
-            from hardware.oakd import OakdError as cam_error
-
-            cc = config.camera
-            self.links["camera"] = DeviceLink(
-                "camera",
-                self.detector.open,
-                lambda: detection_stream(self.detector, cc.detect_interval_s, cc.stall_timeout_s, stop, cam_error),
-                self.detector.close,
-                (cam_error,),
-                rec,
-                stop,
-                16,
-            )
+        if self.camera.link is not None:
+            self.links["camera"] = self.camera.link
         bc = config.behaviour
         self.walk = LidarRandomWalk(bc, np.random.default_rng(bc.seed)) if bc.mode == "random_walk" else None
         self.external = ExternalCommands(bc.external_timeout_s) if bc.mode == "external" else None
@@ -115,13 +106,13 @@ class RobotRuntime:
         self.out_dir = Path(config.output.directory)
         self.started = time.monotonic()
         self.scan_rate = ScanRate()
-        self.counts = {"scans": 0, "scans_dropped_by_slam": 0, "odometry": 0, "detections": 0, "sightings": 0,
+        self.counts = {"scans": 0, "scans_dropped_by_slam": 0, "odometry": 0, "detections": 0, "robots_in_view": 0,
+                       "sightings": 0, "unidentified": 0,
                        "maps_published": 0, "drive_errors": 0, "saves": 0, "save_failures": 0}
         self.shutdown_errors: list[str] = []  # what failed while shutting down (the final save, ...)
         self._last_drive: float | None = None
         self._motors_stopped = True
         self._last_pose_publish = -math.inf
-        self._next_stub_sighting = -math.inf
         self.live = None if view is None else RunFeed(view, f"robot {rc.id}", [f"robot {rc.id}"], [self.node],
                                                       extra=self._live_extra, unit="scans")
 
@@ -142,14 +133,6 @@ class RobotRuntime:
         self._stitcher.new_session()
         for odom in self.rvr.odometry():
             yield self._stitcher.add(odom)
-
-    def _oakd_detector(self):
-        from hardware.oakd import (  # depthai loads only when the camera is used
-            OakdConfig,
-            OakdDetector,
-        )
-
-        return OakdDetector(OakdConfig.model_validate(self.config.camera.oakd))
 
     # --- the loop -------------------------------------------------------------------
     def run(self, duration_s: float | None = None, status_stream: TextIO | None = None,
@@ -221,24 +204,21 @@ class RobotRuntime:
                 self.node.coast(now)
                 self._last_pose_publish = time.monotonic()
         if self._robot_in_view(now):
-            self.counts["sightings"] += 1
+            self.counts["robots_in_view"] += 1
             if self.node.perceive(now):
                 self.counts["maps_published"] += 1
         if self.live is not None:
             self.live.update(self.counts["scans"], now - self.started)
 
     def _robot_in_view(self, now: float) -> bool:
-        """The detector fired since the last pass (camera mode ``always``: every ``detect_interval_s``)."""
-        mode = self.config.camera.mode
-        if mode == "oakd":
-            detections = self.links["camera"].drain()
-            self.counts["detections"] += len(detections)
-            return any(d.robot_seen for d in detections)
-        if mode == "always" and now >= self._next_stub_sighting:
-            self._next_stub_sighting = now + self.config.camera.detect_interval_s
-            self.counts["detections"] += 1
-            return True
-        return False
+        """The camera saw a robot since the last pass; its sightings with a position go to the node."""
+        detections, in_view, sightings = self.camera.take(now, self.node.peers)
+        self.counts["detections"] += detections
+        for sighting in sightings:
+            self.node.sight(sighting)
+            self.counts["sightings"] += 1
+            self.counts["unidentified"] += sighting.robot_id is None
+        return in_view
 
     def _on_scan(self, scan: Scan) -> None:
         self.counts["scans"] += 1
@@ -313,6 +293,8 @@ class RobotRuntime:
         rvr_stats = asdict(self.rvr.stats)
         rvr_stats["error_replies"] = {f"{d:02x}/{c:02x}": n for (d, c), n in rvr_stats["error_replies"].items()}
         devices["rvr"]["driver"] = rvr_stats
+        if "camera" in devices:
+            devices["camera"]["driver"] = self.camera.stats()  # frames, bad frames, sightings, ...
         if self.external is not None:
             devices["external"] = {"commands": self.external.commands, "bad_lines": self.external.bad_lines}
         pose = self.node.pose
@@ -360,9 +342,8 @@ class RobotRuntime:
         self._motors_stopped = False
         failed = self.shutdown_errors
         best_effort("stopping the motors", self._stop_motors, failed)
-        for name, device in (("lidar", self.lidar), ("rvr", self.rvr), ("camera", self.detector)):
-            if device is not None:
-                best_effort(f"closing the {name}", device.close, failed)
+        for name, device in (("lidar", self.lidar), ("rvr", self.rvr), ("camera", self.camera)):
+            best_effort(f"closing the {name}", device.close, failed)
         for link in self.links.values():
             link.join(timeout=0.5 if fatal else 3.0)
         if not fatal:

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
-from common.types import Odometry, Pose2, Scan
+from common.types import Odometry, Pose2, Scan, Sighting
 from exchange import InProcessBus
 from node.swarm_node import SwarmNode
 
@@ -19,7 +19,7 @@ from node.swarm_node import SwarmNode
 @dataclass(frozen=True)
 class Tick:
     stamp: float
-    inputs: Sequence[tuple[int, Odometry | Scan]]  # (robot id, item), in feeding order
+    inputs: Sequence[tuple[int, Odometry | Scan | Sighting]]  # (robot id, item), in feeding order
     perceiving: Callable[[], Iterable[int]]  # robots that see another robot, asked after the inputs are fed
 
 
@@ -34,6 +34,9 @@ def drive(nodes: Sequence[SwarmNode], bus: InProcessBus, ticks: Iterable[Tick], 
             node = nodes[rid]
             if isinstance(item, Odometry):
                 node.add_odometry(item)
+                continue
+            if isinstance(item, Sighting):
+                node.sight(item)
                 continue
             pose = node.add_scan(item)
             if pose is not None and on_pose is not None:

@@ -29,7 +29,8 @@ class LocalMapper:
 
     def update(self, slam: GraphSlam) -> MapImage | None:
         """The local map from ``slam``'s keyframes, or None before the first keyframe."""
-        poses = np.array([(p.x, p.y, p.theta) for p in slam.keyframe_poses()]).reshape(-1, 3)
+        keyframe_poses = slam.keyframe_poses()
+        poses = np.array([(p.x, p.y, p.theta) for p in keyframe_poses]).reshape(-1, 3)
         n = len(self._inserted)
         if n:
             moved = poses[:n] - self._inserted
@@ -38,7 +39,7 @@ class LocalMapper:
                 self._grid = OccupancyGrid(self.config)
                 n = 0
                 self.rebuilds += 1
-        for kf, pose in zip(slam.keyframes[n:], slam.keyframe_poses()[n:]):
+        for kf, pose in zip(slam.keyframes[n:], keyframe_poses[n:]):
             self._grid.insert_scan(pose, kf.scan)
         self._inserted = poses
         return None if self._grid.is_empty else self._grid.to_map_image()

@@ -13,11 +13,13 @@ map, the robot shares its dead-reckoned pose and relays ``G = R``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
-from common.types import Odometry, Pose2, Scan
+from common.pose_history import PoseHistory
+from common.types import Odometry, Pose2, Scan, Sighting
 from exchange import SwarmAgent
 from exchange.transport import Transport
 from graphslam.dead_reckoning import DeadReckoning
@@ -25,6 +27,9 @@ from graphslam.slam import GraphSlam, Keyframe
 from node.config import NodeConfig
 from node.local_map import LocalMapper
 from occupancy.map_image import MapImage
+
+#: odometry samples kept for the pose at a sighting's stamp (the RVR reports at about 20 Hz: 2.5 s)
+ODOMETRY_HISTORY = 50
 
 
 class PoseSource(Protocol):
@@ -51,7 +56,11 @@ class PoseSource(Protocol):
 
 
 class SwarmNode:
-    def __init__(self, robot_id: int, config: NodeConfig, transport: Transport, initial_pose: Pose2) -> None:
+    def __init__(
+        self, robot_id: int, config: NodeConfig, transport: Transport, initial_pose: Pose2,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        """``clock``: the robot's own clock when its peers run on other machines (``exchange.SwarmAgent``)."""
         self.robot_id = robot_id
         self.config = config
         source = config.swarm.pose_source
@@ -60,11 +69,12 @@ class SwarmNode:
         )
         # with SLAM off there is no local map: the robot only shares its pose and relays
         self._mapper = LocalMapper(config.grid) if source != "off" else None
-        self._agent = SwarmAgent(robot_id, config.protocol, transport, grid_resolution=config.grid.resolution)
+        self._agent = SwarmAgent(robot_id, config.protocol, transport, config.grid.resolution, clock)
         self._scans = 0
         self._last_publish: float | None = None
         self._last_odometry: Odometry | None = None
         self._anchor: tuple[Pose2, Odometry | None] = (initial_pose, None)  # last pose and the odometry then
+        self._odometry = PoseHistory(ODOMETRY_HISTORY, max_gap=1.0)  # recent odometry, for the pose at a sighting
 
     # --- state ----------------------------------------------------------------------
     @property
@@ -74,7 +84,7 @@ class SwarmNode:
 
     @property
     def pose(self) -> Pose2:
-        """The robot's current pose estimate in the swarm's world frame."""
+        """The robot's current pose estimate in its world frame (the swarm's, or its own with ``frames: unknown``)."""
         return self._source.pose
 
     @property
@@ -122,6 +132,7 @@ class SwarmNode:
     def add_odometry(self, odom: Odometry) -> None:
         self._source.add_odometry(odom)
         self._last_odometry = odom
+        self._odometry.add(odom.stamp, odom.pose)
 
     def add_scan(self, scan: Scan) -> Pose2 | None:
         """Feed one scan (every ``slam_every``-th reaches the pose source); shares the new pose and
@@ -138,15 +149,17 @@ class SwarmNode:
             self.refresh_local_map(scan.stamp)
         return pose
 
+    def sight(self, sighting: Sighting) -> None:
+        """The camera sees another robot: where it is, for the frame alignment of ``protocol.frames: unknown``.
+
+        The camera's frame was taken a little before it is handed over: the robot's own pose is taken at the
+        sighting's stamp, through the odometry, when the odometry brackets it.
+        """
+        self._agent.add_sighting(sighting, self._dead_reckoned(self._odometry.at(sighting.stamp)))
+
     def coast(self, stamp: float) -> Pose2:
         """No scans are coming (lidar down): share the last pose moved on by the wheel odometry since."""
-        pose, since = self._anchor
-        latest = self._last_odometry
-        if latest is not None and since is None:  # no scan pose yet: odometry counts from its first sample
-            self._anchor = (pose, latest)
-            since = latest
-        if latest is not None:
-            pose = pose.compose(since.pose.between(latest.pose))
+        pose = self._dead_reckoned()
         self._agent.set_pose(stamp, pose.x, pose.y, pose.theta)
         return pose
 
@@ -162,6 +175,18 @@ class SwarmNode:
         if sent:
             self._last_publish = stamp
         return sent
+
+    def _dead_reckoned(self, odometry: Pose2 | None = None) -> Pose2:
+        """The last pose estimate moved on by the wheel odometry since: the pose now (or where the odometry
+        read ``odometry``), between SLAM updates."""
+        pose, since = self._anchor
+        latest = self._last_odometry
+        if latest is not None and since is None:  # no scan pose yet: odometry counts from its first sample
+            self._anchor = (pose, latest)
+            since = latest
+        if latest is not None:
+            pose = pose.compose(since.pose.between(odometry or latest.pose))
+        return pose
 
     # --- end ------------------------------------------------------------------------
     def finish(self, stamp: float) -> None:

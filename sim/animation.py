@@ -24,6 +24,8 @@ from graphslam.trajectory import Trajectory
 from occupancy.canvas import resample_onto
 from occupancy.map_image import UNKNOWN, MapImage
 from occupancy.render import FIGURE_LONG_SIDE, render_map
+from occupancy.transform import transform_map
+from sim.frame_measures import estimate_in_world, has_own_frame
 from sim.map_figures import robot_colours
 from sim.runner import RunResult
 
@@ -86,12 +88,15 @@ def render_frame(result: RunResult, frame: Frame, scale: int) -> np.ndarray:
                    title=f"{result.scenario} seed {result.seed}: true arena, t = {frame.stamp:.0f} s")
     ]
     for i, robot in enumerate(result.robots):
-        image = frame.global_maps[i]
+        image, now = frame.global_maps[i], frame.estimates[i]
+        if has_own_frame(robot):  # frames: unknown: from the robot's frame onto the arena
+            image = transform_map(image, robot.frame_origin) if image is not None else None
+            now = robot.frame_origin.compose(now)
         pixels = resample_onto(image, canvas) if image is not None else np.full(canvas.pixels.shape, UNKNOWN, np.uint8)
         shown = MapImage(pixels, canvas.resolution, canvas.origin_x, canvas.origin_y)
         state = "removed" if robot.robot_id in removed else "global map"
         tiles.append(
-            render_map(shown, {robot.name: _trail(robot.estimate, frame.stamp, frame.estimates[i])}, scale=scale,
+            render_map(shown, {robot.name: _trail(estimate_in_world(robot), frame.stamp, now)}, scale=scale,
                        scale_bar=False, legend=False, colours={robot.name: colours[robot.robot_id]},
                        title=f"{robot.name} {state}")
         )

@@ -1,24 +1,36 @@
-"""Many runs (scenarios × seeds) in parallel worker processes, each writing its own files.
+"""Many runs (scenarios × seeds × swept settings), each writing its own files, resumable.
 
-A worker runs one (run file, seed), measures it, writes its outputs (and its
-recording) and hands back only the measures, so the parent stays light and
-the tables are built from the same numbers the run directories hold.
+A worker runs one (run file, seed, overrides), measures it, writes its outputs
+(and its recording) and hands back only the measures, so the parent stays
+light and the tables are built from the same numbers the run directories
+hold. Where the jobs run is an executor's choice (``sim.executors``: this
+process, a local process pool, a Ray cluster); what happens to a job is the
+same everywhere: a job whose run is on disk is skipped (``sim.resume``), one
+that fails is retried once and then reported with its error, and an output
+that cannot be written (a full disk) stops the batch, keeping every finished
+run.
 """
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from node.live_view import LiveView
 from sim.animation import FrameRecorder, frame_interval
+from sim.executors import Executor, PoolExecutor, RayExecutor, SerialExecutor
 from sim.measures import measure
 from sim.outputs import run_directory, write_run
+from sim.resume import finished, forget, run_key, settings_digest
 from sim.runner import run
 from sim.scenario import load_scenario
+
+EXECUTORS = ("local", "ray")
+#: A job is run at most this often (a retry after a failure) before it is reported failed.
+MAX_ATTEMPTS = 2
 
 _SEED_RANGE = re.compile(r"^(\d+)(?:-(\d+))?$")
 
@@ -41,40 +53,78 @@ def parse_seeds(text: str) -> list[int]:
 class Job:
     run_file: str  # built-in scenario name or YAML path
     seed: int
-    overrides: dict = field(default_factory=dict)
+    overrides: dict = field(default_factory=dict)  # every override, the swept values included
+    sweep: dict = field(default_factory=dict)  # the swept values alone: the run's folder label and table columns
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What the parent knows of a job before it runs."""
+
+    scenario: str  # the scenario's name
+    steps: int
+    digest: str  # sim.resume.settings_digest
+    settings: dict  # swarm settings and faults, as the measures hold them (for a failed run's table row)
+
+
+class BatchStopped(RuntimeError):
+    """The batch could not go on (its outputs cannot be written); every finished run stays valid."""
 
 
 def execute(
     job: Job, out: Path, record: Path | None = None, on_step: Callable[[int], None] | None = None, view: LiveView | None = None,
     animate: bool = False,
 ) -> dict:
-    """Run one job, write its files, return its measures; ``view`` shows it live, ``animate`` also writes
-    the run's animation."""
+    """Run one job, write its files (its measures, keyed for resuming, last), return its measures; ``view``
+    shows it live, ``animate`` also writes the run's animation."""
     scenario = load_scenario(job.run_file, job.overrides)
+    forget(run_directory(out, scenario.name, job.seed, job.sweep))
     frames = FrameRecorder(frame_interval(scenario.duration)) if animate else None
     recorder = None
     if record is not None:
         from sim.record import Recording
 
-        recorder = Recording(scenario, run_directory(record, scenario.name, job.seed))
+        recorder = Recording(scenario, run_directory(record, scenario.name, job.seed, job.sweep))
     try:
         result = run(scenario, job.seed, recorder, on_step, frames, view=view)
     finally:
         if recorder is not None:
             recorder.close()
     measures = measure(result)
-    write_run(result, measures, out, frames.frames if frames is not None else None)
+    measures["run_key"] = run_key(settings_digest(scenario), job.seed)
+    if job.sweep:
+        measures["sweep"] = job.sweep
+    write_run(result, measures, out, frames.frames if frames is not None else None, job.sweep)
     return measures
 
 
-def plan(jobs: Sequence[Job]) -> list[int]:
-    """Each job's step count; loads and validates every distinct run file once (raises ``ScenarioError``)."""
-    steps: dict[tuple[str, str], int] = {}
+def plan(jobs: Sequence[Job]) -> list[Plan]:
+    """Each job's plan; loads and validates every distinct (run file, overrides) once (raises ``ScenarioError``)."""
+    plans: dict[tuple[str, str], Plan] = {}
     keys = [(job.run_file, repr(sorted(job.overrides.items()))) for job in jobs]
     for key, job in zip(keys, jobs):
-        if key not in steps:
-            steps[key] = load_scenario(job.run_file, job.overrides).steps
-    return [steps[key] for key in keys]
+        if key not in plans:
+            s = load_scenario(job.run_file, job.overrides)
+            plans[key] = Plan(s.name, s.steps, settings_digest(s), {"swarm": s.swarm.model_dump(), "faults": s.faults.model_dump()})
+    return [plans[key] for key in keys]
+
+
+def on_disk(job: Job, plan: Plan, out: Path, record: Path | None = None, animate: bool = False) -> dict | None:
+    """The measures of ``job``'s run if it is done in ``out`` with every file asked for, else None."""
+    folder = run_directory(out, plan.scenario, job.seed, job.sweep)
+    measures = finished(folder, run_key(plan.digest, job.seed))
+    if animate and not (folder / "figures" / "animation.gif").exists():
+        return None
+    if record is not None and not run_directory(record, plan.scenario, job.seed, job.sweep).is_dir():
+        return None
+    return measures
+
+
+def failed_run(job: Job, plan: Plan, error: BaseException) -> dict:
+    """The record of a job that failed every attempt, in place of its measures (``sim.tables`` reports it)."""
+    text = str(error).strip().splitlines()
+    record = {"scenario": plan.scenario, "seed": job.seed, "settings": plan.settings, "error": f"{type(error).__name__}: {text[0] if text else ''}"}
+    return {**record, "sweep": job.sweep} if job.sweep else record
 
 
 def run_batch(
@@ -85,28 +135,74 @@ def run_batch(
     on_progress: Callable[[int, int], None] | None = None,
     view: LiveView | None = None,
     animate: bool = False,
+    *,
+    executor: str = "local",
+    ray_address: str | None = None,
+    resume: bool = False,
+    plans: Sequence[Plan] | None = None,
 ) -> list[dict]:
-    """Every job's measures, in job order. ``on_progress(job_index, steps_done)`` reports progress.
+    """Every job's measures (or ``failed_run`` record), in job order. ``on_progress(job_index, steps_done)``
+    reports progress.
 
-    With one worker the jobs run in this process, report every few steps and
-    show live in ``view``; with more, each job reports when it finishes (and
-    ``view`` shows only that progress: worker processes cannot hand it their maps).
+    ``resume`` takes the runs already on disk (``on_disk``) instead of running
+    them again. The local executor with one worker runs the jobs in this
+    process, reporting every few steps and showing live in ``view``; with more,
+    or on Ray (``ray_address``, or a local Ray with ``workers`` CPUs), each job
+    reports when it finishes (and ``view`` shows only that progress: worker
+    processes cannot hand it their maps). ``plans`` are ``plan(jobs)``, when
+    the caller has them already. Raises ``BatchStopped`` when an output cannot
+    be written.
     """
-    plan(jobs)  # user errors surface here, before any worker starts
-    if workers <= 1 or len(jobs) <= 1:
-        results = []
-        for i, job in enumerate(jobs):
-            report = None if on_progress is None else (lambda n, i=i: n % 20 == 0 and on_progress(i, n))
-            results.append(execute(job, out, record, report, view, animate))
-            if on_progress is not None:
-                on_progress(i, results[-1]["steps"])
-        return results
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor {executor!r}: use one of {', '.join(EXECUTORS)}")
+    plans = plan(jobs) if plans is None else plans  # user errors surface here, before any worker starts
+    out = Path(out).absolute()  # workers may run in another folder, or on another machine
+    record = None if record is None else Path(record).absolute()
     results: list[dict | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(execute, job, out, record, None, None, animate): i for i, job in enumerate(jobs)}
-        for future in as_completed(futures):
-            i = futures[future]
-            results[i] = future.result()
+    todo = []
+    for i, job in enumerate(jobs):
+        results[i] = on_disk(job, plans[i], out, record, animate) if resume else None
+        if results[i] is None:
+            todo.append(i)
+        elif on_progress is not None:
+            on_progress(i, plans[i].steps)
+    if not todo:
+        return results  # type: ignore[return-value]
+    work = functools.partial(execute, out=out, record=record, animate=animate)
+    pool = _executor(executor, work, workers, len(todo), ray_address, on_progress, view)
+    attempts = dict.fromkeys(todo, 0)
+    interrupted = False
+    try:
+        for i in todo:
+            pool.submit(i, jobs[i])
+        while pool.busy():
+            i, outcome = pool.next_result()
+            if isinstance(outcome, OSError):
+                raise BatchStopped(f"cannot write the runs in {out}: {outcome}; the finished runs are kept, rerun to resume")
+            if isinstance(outcome, BaseException):
+                attempts[i] += 1
+                if attempts[i] < MAX_ATTEMPTS:
+                    pool.submit(i, jobs[i])
+                    continue
+                outcome = failed_run(jobs[i], plans[i], outcome)
+            results[i] = outcome
             if on_progress is not None:
-                on_progress(i, results[i]["steps"])
+                on_progress(i, plans[i].steps)
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        pool.close(wait=not interrupted)
     return results  # type: ignore[return-value]
+
+
+def _executor(
+    kind: str, work: Callable, workers: int, count: int, ray_address: str | None,
+    on_progress: Callable[[int, int], None] | None, view: LiveView | None,
+) -> Executor:
+    """Where ``count`` jobs run: Ray, or this process for one worker or one job, else a process pool."""
+    if kind == "ray":
+        return RayExecutor(work, ray_address, workers if workers > 1 else None)
+    if workers <= 1 or count <= 1:
+        return SerialExecutor(work, on_progress, view)
+    return PoolExecutor(work, workers)

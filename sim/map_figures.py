@@ -6,6 +6,9 @@ estimated trajectory from start (disc) to end (square), and where each robot it
 got a map from was (that robot's own estimate at the message's send time) – a
 filled disc when the map was accepted, a ring when rejected. On the true arena:
 every robot's true trajectory. Each robot keeps one colour in every figure.
+With ``frames: unknown`` a robot's maps are drawn in its own frame (senders
+placed there through the true start poses), and once more moved into the true
+frame (``<robot>_global_map_in_truth_frame.png``) for comparison with truth.png.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import numpy as np
 from graphslam.trajectory import Trajectory
 from occupancy.map_image import MapImage
 from occupancy.render import BGR, Marker, render_png, trajectory_colours
+from sim.frame_measures import has_own_frame, in_world_frame
 from sim.runner import RobotRun, RunResult
 
 
@@ -44,7 +48,8 @@ def sender_markers(robot: RobotRun, robots: list[RobotRun]) -> list[Marker]:
         sender = by_id.get(decision["source"])
         if sender is None:
             continue
-        x, y = position_at(sender.estimate, decision["stamp"])
+        position = np.array([position_at(sender.estimate, decision["stamp"])])
+        x, y = robot.frame_origin.inverse().compose(sender.frame_origin).transform_points(position)[0]
         verdict = "accepted" if decision["accepted"] else "rejected"
         markers.append(Marker(x, y, f"{sender.name}, map {verdict}", colours[sender.robot_id], decision["accepted"]))
     return markers
@@ -90,4 +95,10 @@ def write_map_figures(result: RunResult, folder: str | Path) -> list[Path]:
             if image is not None:
                 path = folder / f"{robot.name}_{kind}_map.png"
                 written.append(robot_map_figure(robot, result.robots, image, kind, path))
+    if any(has_own_frame(r) for r in result.robots):
+        in_world = [in_world_frame(r) for r in result.robots]
+        for robot in in_world:
+            if robot.global_map is not None:
+                path = folder / f"{robot.name}_global_map_in_truth_frame.png"
+                written.append(robot_map_figure(robot, in_world, robot.global_map, "global (true frame)", path))
     return written

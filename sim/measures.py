@@ -9,7 +9,10 @@
   in a room it never entered;
 * beyond the thesis: the global and local maps against the true arena
   (``occupancy.metrics.score_map``) and the trajectory ATE of the pose
-  estimate and of the raw wheel odometry (``graphslam.metrics``).
+  estimate and of the raw wheel odometry (``graphslam.metrics``);
+* with ``protocol.frames: unknown``, the peer frames each robot confirmed and
+  their error (``sim.frame_measures``); every map and trajectory above is then
+  scored after moving it from the robot's own frame into the true one.
 
 Rooms for Table 4.3 are the scenario's room shapes at least half as large as
 the largest: the thesis' arena has two hexagonal rooms, and the narrow passage
@@ -28,6 +31,7 @@ from graphslam.trajectory import Trajectory
 from occupancy.canvas import resample_onto
 from occupancy.map_image import FREE, MapImage
 from occupancy.metrics import free_cells, orange_correspondence, score_map
+from sim.frame_measures import frame_measures, in_world_frame
 from sim.runner import RobotRun, RunResult
 
 #: A robot "received data about" a room when at least this share of the room's true free cells
@@ -109,15 +113,17 @@ def _clean(value):
 
 def measure(result: RunResult) -> dict:
     """The run's numbers: one entry per robot plus the run's own (wall time, bus counts)."""
-    local_maps = [r.local_map for r in result.robots if r.local_map is not None]
-    with_global = [r for r in result.robots if r.global_map is not None]
+    origins = {r.robot_id: r.frame_origin for r in result.robots}
+    in_world = [in_world_frame(r) for r in result.robots]
+    local_maps = [r.local_map for r in in_world if r.local_map is not None]
+    with_global = [r for r in in_world if r.global_map is not None]
     orange = (
         orange_correspondence(local_maps, [r.global_map for r in with_global]) if local_maps and with_global else []
     )
     orange_by_id = {r.robot_id: row for r, row in zip(with_global, orange)}
     rooms = table_rooms(result.rooms)
     robots = []
-    for robot in result.robots:
+    for robot in in_world:
         p = robot.protocol
         entered = rooms_entered(robot.truth, rooms) if len(rooms) >= 2 else []
         unexplored = [k for k in range(len(rooms)) if k not in entered] if len(rooms) >= 2 else []
@@ -144,6 +150,7 @@ def measure(result: RunResult) -> dict:
                 "ate_estimate": _ate(robot.truth, robot.estimate),
                 "ate_odometry": _ate(robot.truth, robot.odometry),
                 "blocked_steps": robot.blocked_steps,
+                "frames": frame_measures(robot, origins),
             }
         )
     return _clean(

@@ -7,6 +7,10 @@ delivers what is due; every robot whose camera sees another robot publishes
 its global map (at most once per ``swarm.publish_interval``). The simulator
 stays a source: SLAM and protocol live in the nodes.
 
+With ``protocol.frames: unknown`` every node starts at its own origin (its
+frame is its true start pose, which ``RobotRun.frame_origin`` keeps for the
+measures) and its camera's sightings go to its node for the frame alignment.
+
 Determinism: the world and the bus draw from generators seeded with the run's
 seed; the agents' epochs (the wall clock at start) only order messages and
 never change a decision, so the same seed gives the same numbers.
@@ -67,6 +71,9 @@ class RobotRun:
     protocol: dict  # exchange.AgentStats.to_dict()
     slam: dict | None  # GraphSlam/DeadReckoning summary
     blocked_steps: int
+    frame_origin: Pose2 = Pose2(0.0, 0.0, 0.0)  # the robot's frame (its maps, its estimate) in the world: its start pose
+    # with frames: unknown, the origin with frames: shared
+    met: dict[int, float] = field(default_factory=dict)  # peer id -> first time the camera saw it (s)
 
 
 @dataclass(eq=False)
@@ -124,10 +131,13 @@ def run(
     started, started_cpu = time.perf_counter(), time.process_time()
     world = World(scenario, seed)
     bus = InProcessBus(scenario.faults.drop_probability, scenario.faults.latency, seed)
+    own_frames = scenario.protocol.frames == "unknown"
+    origins = [world.initial_pose(rid) if own_frames else Pose2(0.0, 0.0, 0.0) for rid in range(len(scenario.robots))]
     nodes = [
-        SwarmNode(rid, scenario.node_config(rid), bus.endpoint(rid), world.initial_pose(rid))
+        SwarmNode(rid, scenario.node_config(rid), bus.endpoint(rid), origins[rid].inverse().compose(world.initial_pose(rid)))
         for rid in range(len(scenario.robots))
     ]
+    met: list[dict[int, float]] = [{} for _ in nodes]
     feed = None if view is None else RunFeed(view, f"{scenario.name} seed {seed}", world.names, nodes, scenario.steps)
     truth = [_Track() for _ in nodes]
     odometry = [_Track() for _ in nodes]
@@ -150,6 +160,9 @@ def run(
                 inputs.append((obs.robot_id, obs.odometry))
                 if obs.scan is not None:
                     inputs.append((obs.robot_id, obs.scan))
+                inputs.extend((obs.robot_id, sighting) for sighting in obs.sightings)
+                for peer in obs.sees:
+                    met[obs.robot_id].setdefault(peer, step.stamp)
             seeing = [obs.robot_id for obs in step.observations if obs.sees]
             yield Tick(step.stamp, inputs, lambda seeing=seeing: seeing)
             if recorder is not None:
@@ -198,6 +211,8 @@ def run(
             protocol=node.protocol_stats(),
             slam=node.summary() if node.mapping else None,
             blocked_steps=int(world.fleet.blocked_steps[rid]),
+            frame_origin=origins[rid],
+            met=met[rid],
         )
         for rid, node in enumerate(nodes)
     ]

@@ -4,8 +4,9 @@ A scenario is one YAML file, the *run file* of `graphslam sim`: the world
 (arena, robots, sensors, behaviour), the robots' pipeline (the node's
 ``slam``, ``grid``, ``protocol`` and ``swarm`` sections, as every robot's
 configuration has them) and ``faults``. The six thesis scenarios ship with the
-package (``sim/scenarios/thesis-N.yaml``) and load by name; :func:`load_scenario`
-is the one loader, :class:`ScenarioError` its one error.
+package (``sim/scenarios/thesis-N.yaml``, and variants such as
+``thesis-1-unknown-frames`` that ``extends`` one) and load by name;
+:func:`load_scenario` is the one loader, :class:`ScenarioError` its one error.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import difflib
 import math
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
@@ -70,7 +71,7 @@ class RectangleShape(_Strict):
         return rectangle(self.centre, self.size, self.rotation)
 
 
-Shape = Annotated[Union[PolygonShape, RegularPolygonShape, RectangleShape], Field(discriminator="kind")]
+Shape = Annotated[PolygonShape | RegularPolygonShape | RectangleShape, Field(discriminator="kind")]
 
 
 class ArenaSpec(_Strict):
@@ -207,22 +208,46 @@ def builtin_scenarios() -> list[str]:
     return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
-def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
-    """A built-in scenario by name (``thesis-1`` ... ``thesis-6``) or a run file by path, ``overrides``
-    deep-merged over it, validated and with its arena built (so every error surfaces here)."""
+def _scenario_source(name_or_path: str | Path, relative_to: Path | None = None):
+    """The file of a built-in scenario name, or of a path (relative to ``relative_to``'s folder when given)."""
     text = str(name_or_path)
     if text in builtin_scenarios():
-        source = resources.files("sim") / "scenarios" / f"{text}.yaml"
-    else:
-        source = Path(name_or_path)
-        if not source.is_file():
-            close = difflib.get_close_matches(text, builtin_scenarios(), n=1)
-            hint = f"did you mean {close[0]!r}? " if close else ""
-            raise ScenarioError(f"no built-in scenario or file named {text!r} ({hint}built-ins: {', '.join(builtin_scenarios())})")
+        return resources.files("sim") / "scenarios" / f"{text}.yaml"
+    source = Path(name_or_path)
+    if relative_to is not None and not source.is_absolute():
+        source = Path(str(relative_to)).parent / source
+    if not source.is_file():
+        close = difflib.get_close_matches(text, builtin_scenarios(), n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ScenarioError(f"no built-in scenario or file named {text!r} ({hint}built-ins: {', '.join(builtin_scenarios())})")
+    return source
+
+
+def _scenario_data(name_or_path: str | Path, relative_to: Path | None = None, depth: int = 0) -> dict[str, Any]:
+    """A run file's mapping, with ``extends: <scenario>`` resolved: the named scenario's mapping
+    deep-merged under this file's keys (so a variant states only what it changes)."""
+    if depth > _MAX_EXTENDS:
+        raise ScenarioError(f"{name_or_path}: more than {_MAX_EXTENDS} levels of 'extends' (a cycle?)")
+    source = _scenario_source(name_or_path, relative_to)
     try:
         data = read_yaml_mapping(source, "a scenario mapping")
     except ConfigError as exc:
         raise ScenarioError(str(exc)) from None
-    scenario = Scenario.from_dict(deep_merge(data, overrides or {}), source=text)
+    base = data.pop("extends", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ScenarioError(f"{name_or_path}: 'extends' must name a scenario (a built-in name or a YAML path)")
+    return deep_merge(_scenario_data(base, source, depth + 1), data)
+
+
+_MAX_EXTENDS = 8
+
+
+def load_scenario(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+    """A built-in scenario by name (``thesis-1`` ... ``thesis-6``) or a run file by path, ``overrides``
+    deep-merged over it, validated and with its arena built (so every error surfaces here)."""
+    data = _scenario_data(name_or_path)
+    scenario = Scenario.from_dict(deep_merge(data, overrides or {}), source=str(name_or_path))
     scenario.build_arena()
     return scenario

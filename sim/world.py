@@ -6,7 +6,7 @@ odometry counts). The step then reports, per robot, the odometry, a lidar scan
 when one is due at the lidar rate, and the robots its camera perceives.
 
 Randomness comes from one seeded ``numpy`` Generator split into independent
-streams for behaviour, wheels and lidar, so the same seed gives the same run
+streams for behaviour, wheels, lidar and camera, so the same seed gives the same run
 and changing, say, the lidar noise leaves the trajectories unchanged.
 """
 
@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.raycast import Occluders
-from common.types import Odometry, Pose2, Scan
+from common.types import Odometry, Pose2, Scan, Sighting
 from node.behaviour import RandomWalk
-from sim.camera import sightings
+from sim.camera import in_view, sight
 from sim.lidar import Lidar
 from sim.proximity import ProximitySensors
 from sim.robot import Fleet
@@ -39,6 +39,7 @@ class RobotObservation:
     odometry: Odometry
     scan: Scan | None  # None when no sweep completed on this step
     sees: tuple[int, ...]  # ids of the robots the camera perceives
+    sightings: tuple[Sighting, ...] = ()  # their noisy range and bearing, one per robot seen
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,7 +55,7 @@ class World:
         self.seed = seed
         self.arena = scenario.build_arena()
         self.names = tuple(r.name for r in scenario.robots)
-        behaviour_rng, wheel_rng, lidar_rng = np.random.default_rng(seed).spawn(3)
+        behaviour_rng, wheel_rng, lidar_rng, self._camera_rng = np.random.default_rng(seed).spawn(4)
         self.fleet = Fleet(scenario.robot, scenario.initial_poses, wheel_rng)
         self.proximity = ProximitySensors(scenario.proximity, scenario.robot)
         self.behaviour = RandomWalk(scenario.behaviour, len(self.fleet), self.proximity.angles, behaviour_rng)
@@ -124,13 +125,15 @@ class World:
             while self._next_scan <= stamp + 1e-9 * dt:
                 self._next_scan += self._scan_period
             scans = self.lidar.sweep(stamp, fleet.true_poses[ids], ids, self._current_occluders())
-        seen = sightings(self.scenario.camera, self.arena, fleet.true_poses[ids])
+        seen = in_view(self.scenario.camera, self.arena, fleet.true_poses[ids])
+        sighted = sight(self.scenario.camera, seen, fleet.true_poses[ids], ids, stamp, self._camera_rng)
         observations = tuple(
             RobotObservation(
                 int(rid),
                 Odometry(stamp, Pose2(*fleet.odometry_poses[rid])),
                 scans[k],
                 tuple(int(j) for j in ids[np.flatnonzero(seen[k])]),
+                tuple(sighted[k]),
             )
             for k, rid in enumerate(ids)
         )

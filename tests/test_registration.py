@@ -64,3 +64,49 @@ def test_voxel_downsample_keeps_one_point_per_voxel_in_order():
     pts = np.array([[0.01, 0.01], [0.02, 0.02], [0.5, 0.5], [0.51, 0.52], [0.03, 0.0]])
     out = voxel_downsample(pts, 0.1)
     assert out.tolist() == [[0.01, 0.01], [0.5, 0.5]]
+
+
+def test_voxel_downsample_keeps_the_first_point_of_every_voxel_in_scan_order():
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-3.0, 3.0, (500, 2))
+    first: dict[tuple[int, int], int] = {}
+    for i, key in enumerate(map(tuple, np.floor(pts / 0.25).astype(int))):
+        first.setdefault(key, i)
+    assert voxel_downsample(pts, 0.25).tolist() == pts[sorted(first.values())].tolist()
+
+
+def test_one_batch_of_points_builds_the_same_map_as_one_add_per_scan():
+    """The premise of rebuilding local maps and submaps in one add: KISS-ICP inserts points in order."""
+    cfg = RegistrationConfig(max_points_per_voxel=3)
+    poses = [Pose2(-1.0 + 0.3 * i, 0.1 * i, 0.05 * i) for i in range(8)]
+    clouds = [p.transform_points(scan_at(p, 0.0).points()) for p in poses]
+    one_by_one, batch = PointMap(cfg, radius=60.0), PointMap(cfg, radius=60.0)
+    for cloud in clouds:
+        one_by_one.add(cloud)
+    batch.add(np.vstack(clouds))
+    assert len(batch.points()) < sum(map(len, clouds))  # voxels filled up: the order decided what was kept
+    np.testing.assert_array_equal(one_by_one.points(), batch.points())
+
+
+def test_information_is_that_of_the_map_at_registration_even_when_asked_later(registrar):
+    """The information is computed on first use; a map that grew since must not change it."""
+    pose = Pose2(0.5, 0.5, 0.0)
+    points = registrar.prepare(scan_at(pose, 1.0).points())
+    guess = pose.compose(Pose2(0.03, -0.02, 0.01))
+    target = map_from(pose, registrar.config)
+    at_once = registrar.align(points, target, guess).information
+    later = registrar.align(points, target, guess)
+    target.add(Pose2(-2.0, 1.0, 0.5).transform_points(scan_at(Pose2(-2.0, 1.0, 0.5), 0.0).points()))
+    assert later.fitness > 0.9 and np.all(np.linalg.eigvalsh(at_once) > 0)
+    np.testing.assert_array_equal(later.information, at_once)
+    assert not np.array_equal(registrar.align(points, target, guess).information, at_once)  # the grown map differs
+
+
+def test_refine_moves_the_guess_as_align_does_and_leaves_it_without_enough_points(registrar):
+    start, end = Pose2(-1.0, 0.0, 0.1), Pose2(-0.7, 0.15, 0.25)
+    target = map_from(start, registrar.config)
+    points = registrar.prepare(scan_at(end, 1.0).points())
+    guess = end.compose(Pose2(0.08, -0.06, 0.05))
+    refined = registrar.refine(points, target, guess)
+    assert refined == registrar.align(points, target, guess).pose and refined.distance(end) < 0.01
+    assert registrar.refine(points[:3], target, guess) == guess

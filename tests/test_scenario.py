@@ -9,8 +9,9 @@ from sim.scenario import Scenario, ScenarioError, builtin_scenarios, load_scenar
 APOTHEM = 2.5 * math.sqrt(3) / 2
 
 
-def test_the_six_thesis_scenarios_are_built_in():
-    assert builtin_scenarios() == [f"thesis-{n}" for n in range(1, 7)]
+def test_the_six_thesis_scenarios_and_their_unknown_frame_variants_are_built_in():
+    thesis = [f"thesis-{n}" for n in range(1, 7)]
+    assert builtin_scenarios() == sorted(thesis + ["thesis-1-unknown-frames", "thesis-4-unknown-frames"])
     for name in builtin_scenarios():
         scenario = load_scenario(name)
         assert scenario.name == name
@@ -20,6 +21,23 @@ def test_the_six_thesis_scenarios_are_built_in():
         assert scenario.lidar.beams == 505 and scenario.lidar.rate == 10.0
         assert scenario.proximity.max_range == 0.4
         assert scenario.grid.max_usable_range == 0.4
+
+
+def test_a_variant_extends_its_scenario_and_changes_only_what_it_states(tmp_path):
+    variant = load_scenario("thesis-4-unknown-frames")
+    base = load_scenario("thesis-4")
+    assert variant.protocol.frames == "unknown" and base.protocol.frames == "shared"
+    assert variant.initial_poses.tolist() == base.initial_poses.tolist()
+    assert variant.model_dump(exclude={"name", "description", "protocol"}) == base.model_dump(
+        exclude={"name", "description", "protocol"}
+    )
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\nname: a\n")
+    (tmp_path / "b.yaml").write_text("extends: a.yaml\nname: b\n")
+    with pytest.raises(ScenarioError, match="levels of 'extends'"):
+        load_scenario(tmp_path / "a.yaml")
+    (tmp_path / "c.yaml").write_text("extends: thesis-9\nname: c\n")
+    with pytest.raises(ScenarioError, match="no built-in scenario or file named 'thesis-9'"):
+        load_scenario(tmp_path / "c.yaml")
 
 
 def spacing(scenario: Scenario) -> np.ndarray:

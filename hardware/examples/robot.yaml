@@ -4,7 +4,8 @@
 
 robot:
   id: 0                          # unique in the swarm; must be listed in protocol.swarm_ids
-  initial_pose: [0.0, 0.0, 0.0]  # known start pose x, y, theta in the world frame all robots share
+  initial_pose: [0.0, 0.0, 0.0]  # known start pose x, y, theta in the world frame all robots share;
+                                 # with protocol.frames: unknown it must stay 0, 0, 0 (the frame is the start)
 
 lidar:                           # YDLidar X4 on its USB serial bridge
   port: /dev/ttyUSB0             # a udev name (/dev/serial/by-id/...) survives re-plugging in any order
@@ -22,13 +23,28 @@ rvr:                             # Sphero RVR on the Raspberry Pi's UART (enable
   wake_delay_s: 2.0
 
 camera:
-  mode: oakd                     # oakd | always (stand-in that always sees a robot) | never (no camera)
+  mode: oakd                     # oakd | fake (the fake camera at link) | always (stand-in that always sees a
+                                 # robot, without position) | never (no camera)
   detect_interval_s: 0.5         # look this often; each sighting publishes the global map
+  link: null                     # fake: the fake camera's port, e.g. /tmp/fakes/camera-0 (python -m hardware.fakes swarm)
+  identity: sole_peer            # all LEDs are red: a sighting is the only other robot of protocol.swarm_ids, else
+                                 # the only peer heard, else unidentified (dropped by the frame estimation); none
   oakd:                          # hardware.oakd.OakdConfig
-    camera: {width: 640, height: 400, fps: 10.0, socket: CAM_A}
+    camera: {width: 640, height: 400, fps: 10.0, socket: CAM_A, depth: true, sync_threshold_s: 0.05}
+                                 # depth: stereo depth aligned to the colour camera, for the sighting's range
     detector:
       window: {left: 0.0, top: 0.3, right: 1.0, bottom: 0.7}  # observation window, fractions of the frame
       min_red_pixels: 300        # the threshold: red pixels in the window that mean "a robot is in view"
+      spatial:                   # the red blob's range and bearing (hardware.blob_position)
+        hfov_deg: 69.0           # colour camera's horizontal field of view; fx: null / cx: null derive from it
+        mount_x: 0.05            # camera position (m) and heading (rad) in the robot frame
+        mount_y: 0.0
+        mount_yaw: 0.0
+        target_offset: 0.1       # the seen robot's centre lies this far behind its LEDs
+        depth_min_m: 0.2         # valid depths; 0 (no depth), NaN and others are ignored
+        depth_max_m: 8.0
+        min_depth_pixels: 20     # blob pixels with valid depth needed for a sighting
+        full_confidence_pixels: 1500
 
 grid:
   resolution: 0.05
@@ -46,6 +62,8 @@ protocol:
   # signing_key_file: /etc/graphslam/rvr0.pem
   # public_keys: {0: "base64...", 1: "base64...", 2: "base64...", 3: "base64..."}
   epoch_file: null               # keeps message freshness across restarts; null: output.directory/epoch
+  frames: shared                 # shared: all robots know their start poses in one world frame (initial_pose);
+                                 # unknown: each robot's frame is its start, peers' frames come from sightings
 
 swarm:
   pose_source: slam              # slam | odometry (raw wheel odometry, a baseline) | off (no local map, relay only)

@@ -56,7 +56,8 @@ behaviour:                 # ballistic random walk with obstacle avoidance (ch. 
   turn_max: 3.141592653589793
 slam:                      # ICP input thinned for speed in these small arenas (docs/thesis-comparison.md)
   frontend:
-    max_range: 4.0           # ICP uses returns up to 4 m (the lidar reaches 10 m)
+    max_range: 8.0           # ICP uses returns up to 8 m (the lidar reaches 10 m): the 5.9 m passage of thesis-4/5
+                             # needs its far ends, or scan matching slides along it (4 m: ATE 0.03 m in thesis-4)
     registration:
       scan_voxel_size: 0.1   # query scan down-sampled to 10 cm (default 5 cm)
       max_points_per_voxel: 3  # local-map points per 10 cm voxel (default 10)
