@@ -133,6 +133,8 @@ class SwarmNode:
         self._source.add_odometry(odom)
         self._last_odometry = odom
         self._odometry.add(odom.stamp, odom.pose)
+        if self._anchor[1] is None:  # no scan pose yet: the odometry counts from its first sample
+            self._anchor = (self._anchor[0], odom)
 
     def add_scan(self, scan: Scan) -> Pose2 | None:
         """Feed one scan (every ``slam_every``-th reaches the pose source); shares the new pose and
@@ -180,13 +182,9 @@ class SwarmNode:
         """The last pose estimate moved on by the wheel odometry since: the pose now (or where the odometry
         read ``odometry``), between SLAM updates."""
         pose, since = self._anchor
-        latest = self._last_odometry
-        if latest is not None and since is None:  # no scan pose yet: odometry counts from its first sample
-            self._anchor = (pose, latest)
-            since = latest
-        if latest is not None:
-            pose = pose.compose(since.pose.between(odometry or latest.pose))
-        return pose
+        if since is None:  # no odometry yet
+            return pose
+        return pose.compose(since.pose.between(odometry if odometry is not None else self._last_odometry.pose))
 
     # --- end ------------------------------------------------------------------------
     def finish(self, stamp: float) -> None:

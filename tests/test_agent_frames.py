@@ -154,3 +154,34 @@ def test_sightings_are_counted_in_both_modes(frames):
     stats = agent.stats_snapshot()
     assert stats["sightings"] == 1
     assert ("frames" in stats) == (frames == "unknown")
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.2])
+def test_a_node_takes_its_own_pose_at_the_sightings_stamp_not_when_it_is_handed_over(delay):
+    """The robot turns in place at 90°/s; each camera frame reaches the node ``delay`` s after it was
+    taken. At the frame's stamp the robot faced 18° elsewhere than when it is handed over: only the
+    pose at the stamp (from the odometry) gives the peer's frame."""
+    from common.types import Odometry
+    from node.config import NodeConfig
+    from node.swarm_node import SwarmNode
+
+    bus = InProcessBus()
+    config = NodeConfig.model_validate({"protocol": {"frames": "unknown"}, "swarm": {"pose_source": "odometry"}})
+    node = SwarmNode(0, config, bus.endpoint(0), Pose2(0.0, 0.0, 0.0))
+    peer, seq = bus.endpoint(1), 0
+    turn = math.pi / 2
+    for k in range(int(16.5 * 20) + 1):
+        t = k / 20
+        node.add_odometry(Odometry(t, Pose2(0.0, 0.0, turn * t)))
+        if k % 10 == 0:
+            seq += 1
+            peer.publish_pose(_pose_message(t, seq), t)
+            bus.deliver_due(t)
+        if k % 5 == 0 and t - delay >= 0 and t <= 16.0:
+            s = t - delay
+            seen = PEER_FRAME.compose(_peer_path(s))
+            bearing = math.atan2(seen.y, seen.x) - turn * s
+            node.sight(Sighting(s, 1, math.hypot(seen.x, seen.y), math.remainder(bearing, 2 * math.pi)))
+    confirmation = node.protocol_stats()["frame_confirmations"][-1]
+    assert math.hypot(confirmation["x"] - PEER_FRAME.x, confirmation["y"] - PEER_FRAME.y) < 0.03
+    assert abs(confirmation["theta"] - PEER_FRAME.theta) < math.radians(1.5)
