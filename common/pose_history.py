@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bisect
 
-from common.types import Pose2, wrap_angle
+from common.types import Pose2
 
 
 class PoseHistory:
@@ -44,5 +44,4 @@ class PoseHistory:
         t0, t1 = self._stamps[i - 1], self._stamps[i]
         if t1 - t0 > self.max_gap:
             return None
-        a, b, f = self._poses[i - 1], self._poses[i], (stamp - t0) / (t1 - t0)
-        return Pose2(a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), wrap_angle(a.theta + f * wrap_angle(b.theta - a.theta)))
+        return self._poses[i - 1].interpolate(self._poses[i], (stamp - t0) / (t1 - t0))

@@ -37,6 +37,14 @@ class Pose2:
         c, s = math.cos(self.theta), math.sin(self.theta)
         return Pose2(-c * self.x - s * self.y, s * self.x - c * self.y, wrap_angle(-self.theta))
 
+    def interpolate(self, other: Pose2, fraction: float) -> Pose2:
+        """The pose ``fraction`` of the way to ``other``: linear in x and y, the heading along the shorter arc."""
+        return Pose2(
+            self.x + fraction * (other.x - self.x),
+            self.y + fraction * (other.y - self.y),
+            wrap_angle(self.theta + fraction * wrap_angle(other.theta - self.theta)),
+        )
+
     def between(self, other: Pose2) -> Pose2:
         """``self⁻¹ ⊕ other``: the motion from ``self`` to ``other`` in ``self``'s frame."""
         return self.inverse().compose(other)

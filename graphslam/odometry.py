@@ -5,7 +5,7 @@ from __future__ import annotations
 import bisect
 import math
 
-from common.types import Odometry, Pose2, wrap_angle
+from common.types import Odometry, Pose2
 
 
 class OdometryBuffer:
@@ -50,9 +50,4 @@ class OdometryBuffer:
         p0, p1 = self._poses[i - 1], self._poses[i]
         if t1 <= t0:
             return p1
-        a = (stamp - t0) / (t1 - t0)
-        return Pose2(
-            p0.x + a * (p1.x - p0.x),
-            p0.y + a * (p1.y - p0.y),
-            wrap_angle(p0.theta + a * wrap_angle(p1.theta - p0.theta)),
-        )
+        return p0.interpolate(p1, (stamp - t0) / (t1 - t0))
