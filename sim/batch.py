@@ -65,6 +65,12 @@ class Plan:
     steps: int
     digest: str  # sim.resume.settings_digest
     settings: dict  # swarm settings and faults, as the measures hold them (for a failed run's table row)
+    robots: int
+
+    @property
+    def cost(self) -> int:
+        """Robot-steps: what a run's time grows with, for scheduling the longest runs first."""
+        return self.steps * self.robots
 
 
 class BatchStopped(RuntimeError):
@@ -105,7 +111,8 @@ def plan(jobs: Sequence[Job]) -> list[Plan]:
     for key, job in zip(keys, jobs):
         if key not in plans:
             s = load_scenario(job.run_file, job.overrides)
-            plans[key] = Plan(s.name, s.steps, settings_digest(s), {"swarm": s.swarm.model_dump(), "faults": s.faults.model_dump()})
+            settings = {"swarm": s.swarm.model_dump(), "faults": s.faults.model_dump()}
+            plans[key] = Plan(s.name, s.steps, settings_digest(s), settings, len(s.robots))
     return [plans[key] for key in keys]
 
 
@@ -173,7 +180,8 @@ def run_batch(
     attempts = dict.fromkeys(todo, 0)
     interrupted = False
     try:
-        for i in todo:
+        # longest first: the short runs then fill the workers' ends, and none waits alone on a long one
+        for i in sorted(todo, key=lambda i: -plans[i].cost):
             pool.submit(i, jobs[i])
         while pool.busy():
             i, outcome = pool.next_result()

@@ -12,6 +12,7 @@ The sweep is taken at one instant (the robot moves ≤ 1.5 cm in 0.1 s).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -62,14 +63,72 @@ class Lidar:
     def sweep(
         self, stamp: float, poses: np.ndarray, robot_ids: np.ndarray, occluders: Occluders
     ) -> list[Scan]:
-        """One scan per pose ``(x, y, theta)``; each robot's own body is transparent to it."""
+        """One scan per pose ``(x, y, theta)``; each robot's own body is transparent to it.
+
+        The noise is drawn now, so the random stream is the same whichever scans are read. The
+        rays are cast when the first scan's ranges are read, for all robots at once: a node
+        that takes every fifth sweep makes the other four cost nothing.
+        """
         cfg = self.config
-        ranges = cast_fans(poses[:, :2], poses[:, 2], self.fan, occluders, cfg.range_max, robot_ids)
-        ranges += cfg.range_sigma * self._rng.standard_normal(ranges.shape)  # inf stays inf
-        ranges[ranges < cfg.range_min] = 0.0
-        ranges[ranges >= cfg.range_max] = np.inf
-        sector = ranges[:, self._in_sector]
-        sector[self._rng.random(sector.shape) < cfg.zero_sector_fill] = 0.0
-        ranges[:, self._in_sector] = sector
-        ranges = ranges.astype(np.float32)
-        return [Scan(stamp, row, self.fan.angle_min, self.fan.increment, cfg.range_min, cfg.range_max) for row in ranges]
+        noise = self._rng.standard_normal((len(poses), self.fan.count))
+        dropout = self._rng.random((len(poses), int(self._in_sector.sum())))
+        sweep = _Sweep(cfg, self.fan, self._in_sector, poses, robot_ids, occluders, noise, dropout)
+        return [_DeferredScan.of(sweep, row, stamp, self.fan.angle_min, self.fan.increment, cfg.range_min, cfg.range_max)
+                for row in range(len(poses))]
+
+
+@dataclass(eq=False)
+class _Sweep:
+    """One instant's sweep of a set of robots: the world as it stood and the noise drawn for it."""
+
+    config: LidarConfig
+    fan: Fan
+    in_sector: np.ndarray  # (beams,) bool: the beams of the zero sector
+    poses: np.ndarray
+    robot_ids: np.ndarray
+    occluders: Occluders | None
+    noise: np.ndarray | None  # (robots, beams) standard normal range noise
+    dropout: np.ndarray | None  # (robots, beams in the zero sector) uniform draws
+    _ranges: np.ndarray | None = None
+
+    def ranges(self) -> np.ndarray:
+        """(robots, beams) float32 ranges, cast on the first call."""
+        if self._ranges is None:
+            cfg = self.config
+            ranges = cast_fans(self.poses[:, :2], self.poses[:, 2], self.fan, self.occluders, cfg.range_max, self.robot_ids)
+            ranges += cfg.range_sigma * self.noise  # inf stays inf
+            ranges[ranges < cfg.range_min] = 0.0
+            ranges[ranges >= cfg.range_max] = np.inf
+            sector = ranges[:, self.in_sector]
+            sector[self.dropout < cfg.zero_sector_fill] = 0.0
+            ranges[:, self.in_sector] = sector
+            self._ranges = ranges.astype(np.float32)
+            self.occluders = self.noise = self.dropout = None  # only the cast needed them
+        return self._ranges
+
+
+class _DeferredScan(Scan):
+    """A :class:`Scan` whose ``ranges`` slot is filled from its sweep when first read.
+
+    Until then the slot is unset, so reading it fails over to ``__getattr__``.
+    """
+
+    __slots__ = ("_sweep", "_row")
+
+    @classmethod
+    def of(cls, sweep: _Sweep, row: int, stamp: float, angle_min: float, angle_increment: float,
+           range_min: float, range_max: float) -> _DeferredScan:
+        scan = object.__new__(cls)
+        fields = {"stamp": stamp, "angle_min": angle_min, "angle_increment": angle_increment,
+                  "range_min": range_min, "range_max": range_max, "_sweep": sweep, "_row": row}
+        for name, value in fields.items():
+            object.__setattr__(scan, name, value)  # Scan is frozen
+        return scan
+
+    def __getattr__(self, name: str):
+        if name != "ranges":
+            raise AttributeError(name)
+        ranges = self._sweep.ranges()[self._row]
+        object.__setattr__(self, "ranges", ranges)
+        object.__setattr__(self, "_sweep", None)  # the sweep goes once every scan of it has been read
+        return ranges

@@ -27,3 +27,13 @@ def test_a_bad_job_fails_before_any_run(tmp_path):
     with pytest.raises(ScenarioError, match="nobody"):
         run_batch([Job(str(tiny_run_file(tmp_path)), 1, {"faults": {"slam_down": ["nobody"]}})], tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_the_longest_runs_start_first_and_the_results_keep_the_job_order(tmp_path):
+    (tmp_path / "long").mkdir()
+    short, long = tiny_run_file(tmp_path, steps=20), tiny_run_file(tmp_path / "long", steps=60)
+    jobs = [Job(str(short), 1), Job(str(long), 2), Job(str(short), 3)]
+    started = []
+    results = run_batch(jobs, tmp_path / "out", workers=1, on_progress=lambda i, n: started.append(i) if i not in started else None)
+    assert started == [1, 0, 2]  # the 60-step run first, then the others in their order
+    assert [m["seed"] for m in results] == [1, 2, 3]

@@ -32,6 +32,19 @@ def test_lidar_noise_does_not_change_the_trajectories():
     np.testing.assert_array_equal(a.fleet.true_poses, b.fleet.true_poses)
 
 
+def test_a_scan_reads_the_same_whichever_other_scans_are_read():
+    # rays are cast only when a sweep is read: a node taking every fifth sweep must see what it
+    # would see if every sweep were read, and the world must go on the same
+    every, fifth = World(short("thesis-4", 60), 5), World(short("thesis-4", 60), 5)
+    read_all = [[np.array(o.scan.ranges) for o in step.observations] for step in every.run()]
+    for k, step in enumerate(fifth.run()):
+        if k % 5 == 0:
+            for o, ranges in zip(step.observations, read_all[k]):
+                np.testing.assert_array_equal(o.scan.ranges, ranges)
+    assert read_all[0][0].shape == (505,) and np.isfinite(read_all[0][0]).any()
+    np.testing.assert_array_equal(every.fleet.true_poses, fifth.fleet.true_poses)
+
+
 def test_each_step_reports_odometry_scans_at_the_lidar_rate_and_sightings():
     base = short("thesis-1", 6)
     slow_lidar = base.model_copy(update={"lidar": base.lidar.model_copy(update={"rate": 5.0})})
