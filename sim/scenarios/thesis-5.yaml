@@ -64,13 +64,18 @@ behaviour:                 # ballistic random walk with obstacle avoidance (ch. 
   avoidance_half_angle: 0.7853981633974483  # sensors within 45 deg of the heading count as forward
   turn_min: 0.7853981633974483    # random turn uniform in [45, 180] deg, random side
   turn_max: 3.141592653589793
-slam:                      # ICP input thinned for speed in these small arenas (docs/thesis-comparison.md)
+slam:                      # ICP input thinned and loop closures sampled for speed in these small arenas (docs/speed.md)
   frontend:
     max_range: 8.0           # ICP uses returns up to 8 m (the lidar reaches 10 m): the 5.9 m passage of thesis-4/5
                              # needs its far ends, or scan matching slides along it (4 m: ATE 0.03 m in thesis-4)
     registration:
       scan_voxel_size: 0.1   # query scan down-sampled to 10 cm (default 5 cm)
       max_points_per_voxel: 3  # local-map points per 10 cm voxel (default 10)
+      convergence: 0.001     # ICP stops once a step moves the pose < 1 mm (default 0.1 mm), a tenth of the
+                             # lidar's 1 cm noise: 45 % less ICP time (docs/speed.md)
+  loop_closure:
+    max_candidates: 1        # one past place verified per check (default 2): in these arenas every place is
+                             # revisited every few metres, so a check nearly always closes (docs/speed.md)
 grid:
   resolution: 0.05         # Gmapping's default cell size
   max_usable_range: 0.4    # Gmapping maxUrange = 0.4 m (ch. 2.2.1)
