@@ -7,8 +7,8 @@ Each log with ground truth runs ``--runs`` times, the known initial heading
 perturbed by -2, -1, 0, 1, 2 × 1 mrad (a chaotic engine turns such a change into
 metres; a sound one into millimetres). Per run: ATE RMSE after SE(2) alignment,
 the relative error per step (Kümmerle et al. 2009), χ² per degree of freedom of
-the scan-match factors against the ground truth (≈ 1 when their information is
-calibrated; the median of a calibrated χ²(3)/3 is 0.79), loop closures accepted,
+the scan-match factors and of the loop closures against the ground truth (≈ 1 when
+their information is calibrated; the median of a calibrated χ²(3)/3 is 0.79), loop closures accepted,
 rejected and wrong (more than 0.3 m or 3° off the ground truth), wall time and
 real-time factor. ``mit-csail.clf`` has no ground truth here: its figure is the
 share of returns more than one cell from any wall of their own map (≤ 10 m),
@@ -88,7 +88,7 @@ if gt_path != "-" and crash is None:
     out.update(ate=ate.rmse, ate_max=ate.max, rpe_t=rpe.translation_mean, rpe_r_deg=math.degrees(rpe.rotation_mean))
     index = {round(float(s), 3): i for i, s in enumerate(gt.stamps)}
     kf_truth = [index.get(round(kf.stamp, 3)) for kf in slam.keyframes]
-    chi2, wrong = [], 0
+    chi2, chi2_closures, wrong = [], [], 0
     for c in slam.constraints:
         a, b = kf_truth[c.i], kf_truth[c.j]
         if a is None or b is None or c.kind == "odometry":
@@ -97,10 +97,11 @@ if gt_path != "-" and crash is None:
         e = gtsam.Pose2.Logmap(gtsam.Pose2(c.motion.x, c.motion.y, c.motion.theta).between(truth))
         if c.kind == "scan_match":
             chi2.append(float(e @ c.information @ e) / 3.0)
-        elif math.hypot(e[0], e[1]) > wrong_m or abs(e[2]) > wrong_rad:
-            wrong += 1
+            continue
+        chi2_closures.append(float(e @ c.information @ e) / 3.0)
+        wrong += int(math.hypot(e[0], e[1]) > wrong_m or abs(e[2]) > wrong_rad)
     out.update(chi2_mean=float(np.mean(chi2)) if chi2 else None, chi2_median=float(np.median(chi2)) if chi2 else None,
-               closures_wrong=wrong)
+               chi2_closures=float(np.mean(chi2_closures)) if chi2_closures else None, closures_wrong=wrong)
 elif crash is None:
     poses = [p for _, p in trajectory]
     checked = rasterise(poses, scans, config.grid.model_copy(update={"max_usable_range": 10.0}))
@@ -148,7 +149,7 @@ def main() -> None:
         print("settings: " + " ".join(args.overrides))
     print(f"{len(offsets)} runs per log, initial heading offsets {', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; "
           "cells are median / worst")
-    header = ("log", "ATE m", "RPE m", "RPE deg", "chi2/dof mean", "closures acc", "rej", "wrong", "wall s", "x real time", "stray")
+    header = ("log", "ATE m", "RPE m", "RPE deg", "chi2/dof mean", "closures chi2/dof", "closures acc", "rej", "wrong", "wall s", "x real time", "stray")
     print(" | ".join(header))
     for name, runs in by_log.items():
         crashes = [r["crash"] for r in runs if r.get("crash")]
@@ -159,6 +160,7 @@ def main() -> None:
             cell(runs, "rpe_t", ".4f"),
             cell(runs, "rpe_r_deg", ".2f"),
             cell(runs, "chi2_mean", ".1f"),
+            cell(runs, "chi2_closures", ".1f"),
             cell(runs, "closures_accepted", ".0f"),
             cell(runs, "closures_rejected", ".0f"),
             cell(runs, "closures_wrong", ".0f"),
