@@ -91,7 +91,9 @@ class PoolExecutor:
         if not wait:  # before Python 3.14 the pool has no public way to stop its workers
             for process in list((self._pool._processes or {}).values()):
                 process.terminate()
-        self._pool.shutdown(wait=wait, cancel_futures=True)
+        # always join the pool's manager thread (quick once the workers are gone): left running, it
+        # closes its wake-up pipe while Python's exit hook still writes to it (an OSError on stderr)
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _call(work: Callable, job: Any) -> Any:
