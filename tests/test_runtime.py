@@ -307,10 +307,11 @@ def test_two_robots_drive_map_exchange_and_survive_an_unplugged_lidar(tmp_path):
     final = [read_summary(out) for out in outs]
     lidar0 = final[0]["devices"]["lidar"]
     assert lidar0["sessions"] >= 2 and lidar0["failures"] >= 1
-    for i, (stats, robot, start) in enumerate(zip(final, robots, starts)):
-        # they drive: the fake RVR moved, and the SLAM estimate followed it
+    for i, (stats, robot) in enumerate(zip(final, robots)):
+        # they drive: the fake RVR moved (a random walk in a small room may end near its start), and the
+        # SLAM estimate followed it
         truth = robot.rvr.pose
-        assert start.distance(truth) > 0.5
+        assert robot.rvr.path_length > 1.0
         estimate = Pose2(*stats["pose"])
         assert estimate.distance(truth) < 0.3
         stamps, poses = read_tum(outs[i] / "trajectory.tum")

@@ -33,6 +33,7 @@ class FakeRvr(FakeSerialDevice):
         super().__init__(link_path, faults, seed)
         self.config = config or FakeRvrConfig()
         self._pose = start_pose
+        self._path_length = 0.0
         self._last_tick = time.monotonic()
         self.commands: list[rvr.RvrPacket] = []
         self._reset()
@@ -42,6 +43,12 @@ class FakeRvr(FakeSerialDevice):
         """True world pose."""
         with self._lock:
             return self._pose
+
+    @property
+    def path_length(self) -> float:
+        """Metres the robot's centre has driven, forwards or back; turning on the spot adds nothing."""
+        with self._lock:
+            return self._path_length
 
     def sleep(self) -> None:
         """Fall asleep: streaming stops and its configuration is lost until the next wake."""
@@ -133,6 +140,7 @@ class FakeRvr(FakeSerialDevice):
         left, right = self._wheels
         v, w = (left + right) / 2.0, (right - left) / self.config.track_width
         mid = self._pose.theta + w * dt / 2.0
+        self._path_length += abs(v) * dt
         self._pose = Pose2(
             self._pose.x + v * math.cos(mid) * dt, self._pose.y + v * math.sin(mid) * dt,
             math.remainder(self._pose.theta + w * dt, 2 * math.pi),
