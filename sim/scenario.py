@@ -4,8 +4,9 @@ A scenario is one YAML file, the *run file* of `graphslam sim`: the world
 (arena, robots, sensors, behaviour), the robots' pipeline (the node's
 ``slam``, ``grid``, ``protocol`` and ``swarm`` sections, as every robot's
 configuration has them) and ``faults``. The six thesis scenarios ship with the
-package (``sim/scenarios/thesis-N.yaml``, and variants such as
-``thesis-1-unknown-frames`` that ``extends`` one) and load by name;
+package (``sim/scenarios/thesis-N.yaml``; thesis-1 states every setting, the
+others and variants such as ``thesis-1-unknown-frames`` ``extends`` the
+nearest one and state what differs, as the thesis describes them) and load by name;
 :func:`load_scenario` is the one loader, :class:`ScenarioError` its one error.
 """
 
