@@ -36,7 +36,11 @@ from occupancy.map_image import (
 
 #: Minimum number of cells added on a side when the grid grows (amortises reallocation).
 _GROWTH_MIN_CELLS = 128
-_BELOW_ONE = np.nextafter(np.float32(1.0), np.float32(0.0))
+#: A ray origin's offset within its cell is kept this far below 1: the samples ``offset + k·step`` are
+#: float32, whose spacing stays below 2⁻¹² up to 2048 cells, so a sample never rounds across its cell's
+#: edge (with the largest float32 below 1, 0.99999994 + 1 rounds to 2 and a cell is skipped). The origin
+#: moves by at most 2⁻¹² of a cell.
+_BELOW_ONE = np.float32(1.0 - 2.0**-12)
 
 
 class GridError(ValueError):

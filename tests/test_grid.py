@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
@@ -265,6 +265,8 @@ def test_config_rejects_thresholds_that_cannot_be_reached():
     ex=st.floats(-3.0, 3.0),
     ey=st.floats(-3.0, 3.0),
 )
+@example(ox=0.0, oy=0.0, ex=0.0, ey=-1.9)  # the origin just below a cell edge: float32 samples skipped a cell
+@example(ox=0.0, oy=0.0, ex=0.0, ey=1.9)
 def test_a_ray_clears_a_connected_chain_of_cells_along_its_segment(ox, oy, ex, ey):
     grid = OccupancyGrid()
     grid.insert_points((ox, oy), [[ex, ey]])
