@@ -22,11 +22,25 @@ Each candidate is verified against a submap of the keyframes around it:
    consistency test, in the spirit of pairwise consistency maximisation); one
    that no later keyframe confirms expires. One wrong match, however good it
    looks, therefore never reaches the graph alone.
+
+When the pose is so uncertain that the window cannot cover it (``window_sigmas``
+standard deviations beyond the largest translation window), the place is
+recognised instead: the past keyframes within that reach whose surroundings look
+most alike (``graphslam.place_recognition``) are verified by a correlative search
+around the place and heading the recognition gives (steps 2 and 3).
+
+A recognised place is verified only when it is plausible *relative to the
+candidate*: the pose's uncertainty relative to it, bounded by the difference of
+their marginals, must cover the correction. A corridor looks the same ten metres
+further on, but ten metres of path do not drift by ten. (The bound holds along a
+chain; loop closures between the two can make it too tight, which is why it only
+screens recognitions and not the local searches: on MIT it refused right ones.)
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +48,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from common.types import Pose2
 from graphslam.correlative import correlative_search
+from graphslam.place_recognition import PlaceIndex, PlaceRecognitionConfig
 from graphslam.registration import Alignment, PointMap, Registrar, RegistrationConfig
 
 
@@ -61,6 +76,7 @@ class LoopClosureConfig(BaseModel):
     max_ambiguity: float = Field(0.85, gt=0, le=1, description="best score away from the peak over the peak's, at most")
     confirm_within: int = Field(8, ge=1, description="keyframes in which a searched closure must be confirmed")
     confirm_tolerance: tuple[float, float] = Field((0.3, 0.05), description="agreement of two world corrections [m, rad]")
+    place_recognition: PlaceRecognitionConfig = Field(default_factory=PlaceRecognitionConfig)
     registration: RegistrationConfig = Field(
         default_factory=lambda: RegistrationConfig(correspondence_distance=0.3, effective_points=2.0),
         description="the fine ICP pass of a closure's verification; a submap's points carry the errors of its "
@@ -79,16 +95,39 @@ class LoopClosure:
     searched: bool = False  # found by the correlative search (confirmed by a second one before it is returned)
 
 
-def window(covariance: np.ndarray, heading: float, config: LoopClosureConfig) -> tuple[float, float]:
-    """Translation and heading search windows from a pose's 3×3 marginal covariance (body frame)."""
-    c, s = math.cos(heading), math.sin(heading)
-    rot = np.array([[c, -s], [s, c]])
-    world = rot @ np.asarray(covariance)[:2, :2] @ rot.T
-    sigma_t = math.sqrt(max(float(np.linalg.eigvalsh(world)[-1]), 0.0))
-    sigma_r = math.sqrt(max(float(covariance[2][2]), 0.0))
+def uncertainty(covariance: np.ndarray, config: LoopClosureConfig) -> tuple[float, float]:
+    """``window_sigmas`` standard deviations of a pose's 3×3 marginal covariance: along its most uncertain
+    direction [m] (the largest eigenvalue does not depend on the frame) and in heading [rad]."""
+    cov = np.asarray(covariance)
+    sigma_t = math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2])[-1]), 0.0))
+    sigma_r = math.sqrt(max(float(cov[2][2]), 0.0))
+    return config.window_sigmas * sigma_t, config.window_sigmas * sigma_r
+
+
+def relative_uncertainty(
+    covariance: np.ndarray, heading: float, older: np.ndarray, older_heading: float, config: LoopClosureConfig
+) -> tuple[float, float]:
+    """``window_sigmas`` standard deviations [m, rad] of a pose relative to an older one on its path, bounded
+    from above by the difference of their marginals (body frames, turned into the world frame): along a
+    chain the newer marginal is the older one carried forward plus the chain's own, and what they share
+    cancels in the relative pose."""
+
+    def world(cov: np.ndarray, theta: float) -> np.ndarray:
+        c, s = math.cos(theta), math.sin(theta)
+        rot = np.array([[c, -s], [s, c]])
+        return rot @ np.asarray(cov)[:2, :2] @ rot.T
+
+    gap = world(covariance, heading) - world(older, older_heading)
+    sigma_t = math.sqrt(max(float(np.linalg.eigvalsh(gap)[-1]), 0.0))
+    sigma_r = math.sqrt(max(float(covariance[2][2] - older[2][2]), 0.0))
+    return config.window_sigmas * sigma_t, config.window_sigmas * sigma_r
+
+
+def window(covariance: np.ndarray, config: LoopClosureConfig) -> tuple[float, float]:
+    """Translation and heading search windows from a pose's 3×3 marginal covariance, clipped to the bounds."""
+    t, r = uncertainty(covariance, config)
     (t_lo, t_hi), (r_lo, r_hi) = config.translation_window, config.heading_window
-    n = config.window_sigmas
-    return min(max(n * sigma_t, t_lo), t_hi), min(max(n * sigma_r, r_lo), r_hi)
+    return min(max(t, t_lo), t_hi), min(max(r, r_lo), r_hi)
 
 
 class LoopCloser:
@@ -98,11 +137,15 @@ class LoopCloser:
         self.config = config
         self._registrar = Registrar(config.registration)
         self._last_search = -(10**9)
+        self._last_recognition = -(10**9)
+        self._places = PlaceIndex(config.place_recognition)
         self._pending: LoopClosure | None = None
         self.accepted = 0
         self.rejected = 0
         self.ambiguous = 0
         self.unconfirmed = 0
+        self.recognised = 0  # places recognised beyond the window and verified
+        self.implausible = 0  # recognised places beyond the uncertainty relative to them, not verified
 
     def candidates(self, k: int, poses: np.ndarray, travel: np.ndarray, reach: float) -> list[int]:
         """Past keyframes at least ``min_travel`` back along the path and within ``reach`` of keyframe ``k``."""
@@ -124,40 +167,92 @@ class LoopCloser:
 
     def close(
         self, k: int, points: np.ndarray, travel: np.ndarray, keyframe_points: list[np.ndarray], poses: np.ndarray,
-        covariance: np.ndarray,
+        covariance: np.ndarray, marginal: Callable[[int], np.ndarray] | None = None,
     ) -> list[LoopClosure]:
         """Verified loop closures for keyframe ``k`` (see the module's docstring).
 
         ``poses``: every keyframe's estimate as rows ``x, y, theta``; ``covariance``:
-        keyframe ``k``'s marginal covariance.
+        keyframe ``k``'s marginal covariance; ``marginal(i)``: an older keyframe's (None:
+        older keyframes are taken as exact).
         """
         c = self.config
         if self._pending is not None and k - self._pending.keyframe > c.confirm_within:
             self._pending = None
             self.unconfirmed += 1
         guess = Pose2(*poses[k])
-        t_window, h_window = window(covariance, guess.theta, c)
+        t_window, h_window = window(covariance, c)
         points = points[np.hypot(points[:, 0], points[:, 1]) <= c.match_range]
         closures: list[LoopClosure] = []
         old = int(np.searchsorted(travel[: k + 1], travel[k] - c.min_travel, side="right"))  # keyframes before are old
-        for cand in self.candidates(k, poses, travel, c.overlap_radius + t_window):
+        reach = c.overlap_radius + t_window
+        for cand in self.candidates(k, poses, travel, reach):
             submap = self._submap(cand, keyframe_points[:old], poses)
             near = math.hypot(*(poses[cand, :2] - poses[k, :2])) <= c.overlap_radius
             found = self._plain(k, cand, points, submap, guess) if near else None
             if found is None and k - self._last_search >= c.search_every:
                 self._last_search = k
-                found = self._search(k, cand, points, submap, guess, t_window, h_window)
-            if found is None:
-                self.rejected += 1
-            elif not found.searched:
-                closures.append(found)
-            elif self._pending is not None and self._pending.keyframe < k and self._agree(self._pending, found):
-                closures += [self._pending, found]
-                self._pending = None
-            else:
-                self._pending = found  # the newest claim waits for its confirmation
+                found = self._search(k, cand, points, submap, guess, guess, t_window, h_window)
+            self._admit(found, closures)
+        t_reach, _ = uncertainty(covariance, c)
+        if c.place_recognition.enabled and t_reach > c.translation_window[1] and k - self._last_recognition >= c.search_every:
+            self._last_recognition = k
+            self._describe(k, keyframe_points, poses)
+            far = c.overlap_radius + t_reach
+            for found in self._recognise(k, points, keyframe_points[:old], poses, covariance, marginal, reach, far):
+                self._admit(found, closures)
         self.accepted += len(closures)
         return closures
+
+    def _admit(self, found: LoopClosure | None, closures: list[LoopClosure]) -> None:
+        """A verified closure goes to ``closures``; a searched one only with the pending claim it confirms."""
+        if found is None:
+            self.rejected += 1
+        elif not found.searched:
+            closures.append(found)
+        elif self._pending is not None and self._pending.keyframe < found.keyframe and self._agree(self._pending, found):
+            closures += [self._pending, found]
+            self._pending = None
+        else:
+            self._pending = found  # the newest claim waits for its confirmation
+
+    def _describe(self, k: int, keyframe_points: list[np.ndarray], poses: np.ndarray) -> None:
+        """Place descriptors of the keyframes up to ``k`` not described yet: each one's scan and its
+        predecessors', in its frame. Only needed once the pose is lost, so only made then."""
+        n = self.config.place_recognition.keyframes
+        for i in range(len(self._places), k + 1):
+            here = Pose2(*poses[i]).inverse()
+            span = range(max(0, i - n), i + 1)
+            self._places.add(np.vstack([here.compose(Pose2(*poses[j])).transform_points(keyframe_points[j]) for j in span]))
+
+    def _recognise(
+        self, k: int, points: np.ndarray, old_points: list[np.ndarray], poses: np.ndarray, covariance: np.ndarray,
+        marginal: Callable[[int], np.ndarray] | None, near: float, far: float,
+    ) -> list[LoopClosure | None]:
+        """Searched closures against the old keyframes between ``near`` and ``far`` of keyframe ``k``'s
+        estimate that look most like its place and are plausible relative to it (None for those that fail
+        verification)."""
+        c, pc = self.config, self.config.place_recognition
+        d = np.hypot(poses[: len(old_points), 0] - poses[k, 0], poses[: len(old_points), 1] - poses[k, 1])
+        eligible = np.nonzero((d > near) & (d <= far))[0]
+        guess = Pose2(*poses[k])
+        found: list[LoopClosure | None] = []
+        for place in self._places.query(k, eligible):
+            if len(found) == pc.candidates:
+                break
+            x, y, theta = poses[place.keyframe]
+            prior = Pose2(float(x), float(y), float(theta) + place.heading)
+            if marginal is not None:  # what the uncertainty relative to the place must explain
+                t_rel, r_rel = relative_uncertainty(covariance, guess.theta, marginal(place.keyframe), float(theta), c)
+                shift = d[place.keyframe] - c.overlap_radius
+                turn = abs(math.remainder(prior.theta - guess.theta, 2 * math.pi)) - pc.heading_window
+                if shift > max(t_rel, c.translation_window[0]) or turn > max(r_rel, c.heading_window[0]):
+                    self.implausible += 1
+                    continue
+            submap = self._submap(place.keyframe, old_points, poses)
+            closure = self._search(k, place.keyframe, points, submap, prior, guess, pc.translation_window, pc.heading_window)
+            self.recognised += closure is not None
+            found.append(closure)
+        return found
 
     def _submap(self, candidate: int, keyframe_points: list[np.ndarray], poses: np.ndarray) -> PointMap:
         """The keyframes around ``candidate`` among ``keyframe_points`` (only old ones: never the current scan's own)."""
@@ -181,11 +276,14 @@ class LoopCloser:
             return None
         return self._closure(k, candidate, fine, guess, searched=False)
 
-    def _search(self, k, candidate, points, submap: PointMap, guess: Pose2, t_window: float, h_window: float) -> LoopClosure | None:
-        """Correlative search over the window, then ICP; None unless it fits and is unambiguous."""
+    def _search(
+        self, k, candidate, points, submap: PointMap, prior: Pose2, guess: Pose2, t_window: float, h_window: float
+    ) -> LoopClosure | None:
+        """Correlative search over the window around ``prior``, then ICP; None unless it fits and is unambiguous.
+        ``guess``: the keyframe's estimate."""
         c = self.config
         reference = submap.points()
-        coarse = correlative_search(points, reference, guess, t_window, h_window, 0.2, math.radians(2.0), 0.2)
+        coarse = correlative_search(points, reference, prior, t_window, h_window, 0.2, math.radians(2.0), 0.2)
         if coarse is None or coarse.score < c.min_score:
             return None
         if coarse.ambiguity > c.max_ambiguity:

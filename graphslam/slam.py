@@ -6,7 +6,8 @@ that fails (a fast turn, odometry jittering by tens of degrees) a correlative
 search over the correction limits finds the start ICP needs. On a keyframe: add
 odometry and scan-matching factors (point-to-line information, calibrated against
 ground truth), look for loop closures within a window sized by the pose's iSAM2
-marginal, and update iSAM2 with only the new factors. The engine knows nothing
+marginal (or, when the marginal outgrows any window, at the places that look like
+the current one), and update iSAM2 with only the new factors. The engine knows nothing
 about files or maps.
 
 Invariants: keyframe ``k`` is GTSAM variable ``x_k``; every scan's pose is stored as
@@ -200,7 +201,9 @@ class GraphSlam:
             return False
         kf_points = [kf.points for kf in self.keyframes]
         covariance = self._graph.marginal_covariance(k)
-        closures = self._loops.close(k, points, np.asarray(self._travel), kf_points, self._kf, covariance)
+        closures = self._loops.close(
+            k, points, np.asarray(self._travel), kf_points, self._kf, covariance, self._graph.marginal_covariance
+        )
         for c in closures:
             self._graph.add_loop_closure(
                 c.candidate, c.keyframe, self._kf_pose(c.candidate).between(c.alignment.pose), c.alignment.information
@@ -289,6 +292,8 @@ class GraphSlam:
                 "rejected": self._loops.rejected,
                 "ambiguous": self._loops.ambiguous,
                 "unconfirmed": self._loops.unconfirmed,
+                "recognised": self._loops.recognised,
+                "implausible": self._loops.implausible,
             },
             "odometry_samples_dropped": self._odometry.dropped,
         }

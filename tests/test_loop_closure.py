@@ -35,10 +35,10 @@ def drifted(path, drift: Pose2, start: int = 100):
 
 def test_the_window_follows_the_marginal_covariance():
     config = LoopClosureConfig()
-    assert window(TIGHT, 0.0, config) == (0.5, 0.1)  # clipped to the least windows
-    t, r = window(LOOSE, 1.0, config)
+    assert window(TIGHT, config) == (0.5, 0.1)  # clipped to the least windows
+    t, r = window(LOOSE, config)
     assert t == 1.5 and r == 0.7  # 3 sigma of 0.5 m; 3 x 0.3 rad clipped to 0.7
-    assert window(np.diag([4.0**2, 0.1**2, 0.01]), math.pi / 2, config)[0] == 6.0  # the x axis turned onto y, clipped
+    assert window(np.diag([4.0**2, 0.1**2, 0.01]), config)[0] == 6.0  # clipped
 
 
 def test_plain_closure_on_a_slightly_drifted_revisit():
@@ -133,3 +133,43 @@ def test_a_corridor_revisit_far_off_along_the_axis_is_refused_as_ambiguous():
     for c in plain:
         along, across = np.linalg.eigvalsh(c.alignment.information[:2, :2])
         assert along < 1e-6 * across
+
+
+def test_a_revisit_far_beyond_the_window_is_recognised_and_confirmed():
+    """Metres of drift, more than any search window: the place is recognised by its look, held back, and the
+    next keyframe's independent recognition confirms it."""
+    path, points, travel = setup()
+    drift = Pose2(12.0, -8.0, 0.9)  # the whole second round shifted and turned in the world
+    estimate = list(path[:100]) + [drift.compose(p) for p in path[100:]]
+    lost = np.diag([10.0**2, 10.0**2, 0.5**2])  # 3 sigma = 30 m: the local window (6 m) cannot cover it
+    marginal = lambda i: lost if i >= 100 else TIGHT  # noqa: E731  the first round is certain, the second lost
+    closer = LoopCloser(SEARCH)
+    assert closer.close(130, points[130], travel, points, as_rows(estimate), lost, marginal) == []
+    assert closer._pending is not None and closer.recognised >= 1
+    pair = closer.close(131, points[131], travel, points, as_rows(estimate), lost, marginal)
+    assert [c.keyframe for c in pair] == [130, 131]
+    for c in pair:
+        assert c.candidate % 100 in range(c.keyframe % 100 - 12, c.keyframe % 100 + 13)  # the same place
+        assert c.alignment.pose.distance(path[c.keyframe]) < 0.05
+        assert abs(math.remainder(c.alignment.pose.theta - path[c.keyframe].theta, 2 * math.pi)) < 0.02
+
+
+def test_recognition_is_off_while_the_window_covers_the_uncertainty():
+    path, points, travel = setup()
+    estimate = list(path[:100]) + [Pose2(12.0, -8.0, 0.9).compose(p) for p in path[100:]]
+    closer = LoopCloser(SEARCH)
+    for k in (130, 131):
+        assert closer.close(k, points[k], travel, points, as_rows(estimate), LOOSE) == []
+    assert closer.recognised == 0 and closer._pending is None
+
+
+def test_a_recognised_place_farther_than_the_uncertainty_relative_to_it_is_implausible():
+    """The candidates are as uncertain as the query (what they share cancels in the relative pose), so a
+    correction of 14 m cannot be explained: the places are not even verified."""
+    path, points, travel = setup()
+    estimate = list(path[:100]) + [Pose2(12.0, -8.0, 0.9).compose(p) for p in path[100:]]
+    lost = np.diag([10.0**2, 10.0**2, 0.5**2])
+    closer = LoopCloser(SEARCH)
+    for k in (130, 131):
+        assert closer.close(k, points[k], travel, points, as_rows(estimate), lost, lambda i: lost) == []
+    assert closer.implausible >= 2 and closer.recognised == 0 and closer._pending is None

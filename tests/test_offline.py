@@ -48,12 +48,17 @@ def test_acapulco_big_loops_are_closed(tmp_path):
     assert ate.rmse <= 0.2
 
 
-def test_freiburg_campus_runs_to_the_end_without_a_solver_crash(tmp_path):
-    """iSAM2 refused this log's graph at keyframe 452 before the solver recovery (issue 9)."""
+def test_freiburg_campus_big_loops_are_closed_by_place_recognition(tmp_path):
+    """1.75 km outdoors: before its big loops the pose is tens of metres off, beyond any search window, and
+    only place recognition closes them (odometry alone 132 m, the engine without it 14 m). iSAM2 refused
+    this log's graph at keyframe 452 before the solver recovery (issue 9)."""
     log = need("freiburg-campus-semisynth.clf.gz")
     summary = map_log(log, tmp_path, MapConfig(), progress=False)
     assert summary["slam"]["scans"] == 2008
-    assert len(read_tum(tmp_path / "trajectory.tum").stamps) == 2008
+    ate = absolute_trajectory_error(read_tum(DATA / "freiburg-campus-semisynth.gt.tum"), read_tum(tmp_path / "trajectory.tum"))
+    assert ate.pairs == 2008
+    assert ate.rmse <= 1.0
+    assert summary["slam"]["loop_closures"]["recognised"] >= 2  # at least one confirmed pair
 
 
 def test_mit_csail_map_is_far_more_consistent_than_raw_odometry(tmp_path):
