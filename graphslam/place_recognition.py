@@ -55,7 +55,7 @@ class Place:
 
 class PlaceIndex:
     """Descriptors of the keyframes so far, and the query against them. A descriptor is kept as its
-    occupied cells (a bit each) and its ring key: about 1.3 KB per keyframe."""
+    occupied cells (a byte each) and its ring key: about 1.3 KB per keyframe."""
 
     def __init__(self, config: PlaceRecognitionConfig) -> None:
         self.config = config
