@@ -198,7 +198,7 @@ class LoopCloser:
             self._last_recognition = k
             self._describe(k, keyframe_points, poses)
             far = c.overlap_radius + t_reach
-            for found in self._recognise(k, points, keyframe_points[:old], poses, covariance, marginal, reach, far):
+            for found in self._recognise(k, guess, points, keyframe_points[:old], poses, covariance, marginal, reach, far):
                 self._admit(found, closures)
         self.accepted += len(closures)
         return closures
@@ -225,16 +225,15 @@ class LoopCloser:
             self._places.add(np.vstack([here.compose(Pose2(*poses[j])).transform_points(keyframe_points[j]) for j in span]))
 
     def _recognise(
-        self, k: int, points: np.ndarray, old_points: list[np.ndarray], poses: np.ndarray, covariance: np.ndarray,
-        marginal: Callable[[int], np.ndarray] | None, near: float, far: float,
+        self, k: int, guess: Pose2, points: np.ndarray, old_points: list[np.ndarray], poses: np.ndarray,
+        covariance: np.ndarray, marginal: Callable[[int], np.ndarray] | None, near: float, far: float,
     ) -> list[LoopClosure | None]:
         """Searched closures against the old keyframes between ``near`` and ``far`` of keyframe ``k``'s
-        estimate that look most like its place and are plausible relative to it (None for those that fail
-        verification)."""
+        estimate ``guess`` that look most like its place and are plausible relative to it (None for those
+        that fail verification)."""
         c, pc = self.config, self.config.place_recognition
         d = np.hypot(poses[: len(old_points), 0] - poses[k, 0], poses[: len(old_points), 1] - poses[k, 1])
         eligible = np.nonzero((d > near) & (d <= far))[0]
-        guess = Pose2(*poses[k])
         found: list[LoopClosure | None] = []
         for place in self._places.query(k, eligible):
             if len(found) == pc.candidates:
