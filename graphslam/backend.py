@@ -84,6 +84,19 @@ def sanitised(information: np.ndarray, floor: float) -> np.ndarray | None:
     return (vectors * np.maximum(values, floor)) @ vectors.T
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class Chain:
+    """The keyframes linked by their odometry and scan matches alone, without any loop closure.
+
+    Row k of ``poses`` (x, y, theta) composes the links from keyframe 0; ``covariance[k]`` is link k's
+    (keyframe k relative to k - 1, in k's frame as GTSAM's between factor errs). Loop closures only add
+    information, so the chain's uncertainty between two keyframes bounds their relative uncertainty.
+    """
+
+    poses: np.ndarray  # n×3
+    covariance: np.ndarray  # n×3×3
+
+
 class SolverError(RuntimeError):
     """iSAM2 refused the graph even after every recovery (should not happen on a valid log)."""
 
@@ -109,6 +122,11 @@ class PoseGraph:
         self._new_values = gtsam.Values()
         self._estimate = gtsam.Values()
         self._size = 0
+        # per keyframe k: the odometry and scan match from k - 1 as measured (the chain, without closures);
+        # ``_chain`` holds their fusion for every k before ``_chain_stale``
+        self._links: list[list[Constraint]] = []
+        self._chain = Chain(np.zeros((0, 3)), np.zeros((0, 3, 3)))
+        self._chain_stale = 0
         self.factor_counts: Counter[str] = Counter()
         self.recoveries = 0
         base = config.robust_kernel_width
@@ -129,6 +147,7 @@ class PoseGraph:
     def add_pose(self, k: int, guess: Pose2, prior: bool = False) -> None:
         self._new_values.insert(X(k), to_gtsam(guess))
         self._size += 1
+        self._links.append([])
         if prior:
             noise = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(self.config.prior_sigmas, float))
             self._add("prior", gtsam.PriorFactorPose2(X(k), to_gtsam(guess), noise))
@@ -162,6 +181,9 @@ class PoseGraph:
 
     def _add_between(self, constraint: Constraint, noise: gtsam.noiseModel.Base) -> None:
         c = constraint
+        if c.kind != "loop_closure" and c.j == c.i + 1:
+            self._links[c.j].append(c)
+            self._chain_stale = min(self._chain_stale, c.j)
         self._add(c.kind, gtsam.BetweenFactorPose2(X(c.i), X(c.j), to_gtsam(c.motion), noise), c)
 
     def _add(self, kind: str, factor, constraint: Constraint | None = None) -> None:
@@ -223,8 +245,37 @@ class PoseGraph:
         self.update()
         return np.asarray(self._isam.marginalCovariance(X(k)))
 
+    def chain(self) -> Chain:
+        """The chain of odometry and scan matches alone (see :class:`Chain`); keyframe 0 has no link and gets
+        an unbounded covariance."""
+        n, start = len(self._links), self._chain_stale
+        if start < n:
+            last = gtsam.Pose2(*self._chain.poses[start - 1]) if start else gtsam.Pose2()
+            poses, covariance = [], []
+            for links in self._links[start:]:
+                motion, cov = _fused(links) if links else (gtsam.Pose2(), 1e12 * np.eye(3))
+                last = last.compose(motion)
+                poses.append((last.x(), last.y(), last.theta()))
+                covariance.append(cov)
+            self._chain = Chain(
+                np.concatenate((self._chain.poses[:start], poses)),
+                np.concatenate((self._chain.covariance[:start], covariance)),
+            )
+            self._chain_stale = n
+        return self._chain
+
     def poses(self) -> list[Pose2]:
         return [Pose2(*row) for row in self.pose_array().tolist()]
+
+
+def _fused(links: list[Constraint]) -> tuple[gtsam.Pose2, np.ndarray]:
+    """The parallel between-factors of one link combined: their information-weighted mean motion (one
+    Gauss-Newton step about the first) and its covariance."""
+    base = to_gtsam(links[0].motion)
+    information = sum(c.information for c in links)
+    pull = sum(c.information @ gtsam.Pose2.Logmap(base.between(to_gtsam(c.motion))) for c in links)
+    covariance = np.linalg.inv(information)
+    return base.compose(gtsam.Pose2.Expmap(covariance @ pull)), covariance
 
 
 def _graph(factors) -> gtsam.NonlinearFactorGraph:

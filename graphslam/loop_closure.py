@@ -3,7 +3,11 @@
 The search window comes from the current pose's marginal covariance (iSAM2):
 ``window_sigmas`` standard deviations in translation and heading, clipped to
 configured bounds. Candidates are past keyframes (at least ``min_travel`` back
-along the path) that the current pose could be near within that window.
+along the path) that the current pose could be near within that window. Each
+candidate's window is narrowed to the uncertainty of the chain of odometry and
+scan matches between the two, which bounds their relative uncertainty from
+above: a corridor's doors repeat every few metres, but eight metres of
+well-matched path cannot put the pose six metres off.
 
 Each candidate is verified against a submap of the keyframes around it:
 
@@ -47,6 +51,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from common.types import Pose2
+from graphslam.backend import Chain
 from graphslam.correlative import correlative_search
 from graphslam.place_recognition import PlaceIndex, PlaceRecognitionConfig
 from graphslam.registration import Alignment, PointMap, Registrar, RegistrationConfig
@@ -123,6 +128,38 @@ def relative_uncertainty(
     return config.window_sigmas * sigma_t, config.window_sigmas * sigma_r
 
 
+def chain_window(chain: Chain, poses: np.ndarray, older: int, k: int, config: LoopClosureConfig) -> tuple[float, float]:
+    """Translation and heading [m, rad] around keyframe ``k``'s estimate that hold ``window_sigmas`` standard
+    deviations of where the ``chain`` alone puts it relative to keyframe ``older``'s estimate (``poses``: the
+    current estimates). Every other factor only adds information, so this bounds their relative uncertainty
+    however the loops between them closed; the chain's own relative pose is its centre, so a window around an
+    estimate that other factors moved away from it grows by that move.
+
+    Each link's covariance is carried to ``k`` at the current estimates, to first order, and the links' errors
+    are summed as if they could be fully correlated (the standard deviation of a sum is at most the sum of
+    theirs): successive scans are matched against the same local map, so their errors are not independent,
+    and a random walk would claim too little."""
+    links = slice(older + 1, k + 1)
+    cov = chain.covariance[links]
+    c, s = np.cos(poses[links, 2]), np.sin(poses[links, 2])
+    lx, ly = poses[k, 0] - poses[links, 0], poses[k, 1] - poses[links, 1]
+    # a heading error at link m swings k about keyframe m: by the lever turned a right angle, here in m's frame
+    # (the largest eigenvalue of a translation block does not depend on the frame)
+    ux, uy = s * lx - c * ly, c * lx + s * ly
+    a = cov[:, 0, 0] + 2 * cov[:, 0, 2] * ux + cov[:, 2, 2] * ux**2
+    d = cov[:, 1, 1] + 2 * cov[:, 1, 2] * uy + cov[:, 2, 2] * uy**2
+    b = cov[:, 0, 1] + cov[:, 0, 2] * uy + cov[:, 1, 2] * ux + cov[:, 2, 2] * ux * uy
+    largest = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b**2)  # of each link's 2×2 translation share
+    sigma_t = float(np.sqrt(np.maximum(largest, 0.0)).sum())
+    sigma_r = float(np.sqrt(np.maximum(cov[:, 2, 2], 0.0)).sum())
+    estimated = Pose2(*poses[older]).between(Pose2(*poses[k]))
+    moved = estimated.between(Pose2(*chain.poses[older]).between(Pose2(*chain.poses[k])))  # by the loops' factors
+    return (
+        config.window_sigmas * sigma_t + math.hypot(moved.x, moved.y),
+        config.window_sigmas * sigma_r + abs(math.remainder(moved.theta, 2 * math.pi)),
+    )
+
+
 def window(covariance: np.ndarray, config: LoopClosureConfig) -> tuple[float, float]:
     """Translation and heading search windows from a pose's 3×3 marginal covariance, clipped to the bounds."""
     t, r = uncertainty(covariance, config)
@@ -147,33 +184,44 @@ class LoopCloser:
         self.recognised = 0  # places recognised beyond the window and verified
         self.implausible = 0  # recognised places beyond the uncertainty relative to them, not verified
 
-    def candidates(self, k: int, poses: np.ndarray, travel: np.ndarray, reach: float) -> list[int]:
-        """Past keyframes at least ``min_travel`` back along the path and within ``reach`` of keyframe ``k``."""
+    def candidates(
+        self, k: int, poses: np.ndarray, travel: np.ndarray, t_window: float, h_window: float, chain: Chain | None
+    ) -> list[tuple[int, float, float]]:
+        """Past keyframes at least ``min_travel`` back along the path that keyframe ``k`` could be near, each
+        with its search windows: the marginal's (``t_window``, ``h_window``), narrowed to the uncertainty along
+        the ``chain`` between the two (None: not narrowed)."""
         c = self.config
         old = np.nonzero(travel[k] - travel[:k] >= c.min_travel)[0]
         if len(old) == 0:
             return []
         d = np.hypot(poses[old, 0] - poses[k, 0], poses[old, 1] - poses[k, 1])
         near = np.argsort(d, kind="stable")
-        near = near[d[near] <= reach]
-        picked: list[int] = []
-        for i in old[near]:
+        near = near[d[near] <= c.overlap_radius + t_window]
+        (t_lo, _), (r_lo, _) = c.translation_window, c.heading_window
+        picked: list[tuple[int, float, float]] = []
+        for i in old[near].tolist():
             # skip candidates next to one already picked: they would verify the same place
-            if all(abs(int(i) - j) > c.submap_keyframes for j in picked):
-                picked.append(int(i))
+            if any(abs(i - j) <= c.submap_keyframes for j, _, _ in picked):
+                continue
+            t, h = t_window, h_window
+            if chain is not None:
+                t_chain, h_chain = chain_window(chain, poses, i, k, c)
+                t, h = min(t, max(t_chain, t_lo)), min(h, max(h_chain, r_lo))
+            picked.append((i, t, h))
             if len(picked) == c.max_candidates:
                 break
         return picked
 
     def close(
         self, k: int, points: np.ndarray, travel: np.ndarray, keyframe_points: list[np.ndarray], poses: np.ndarray,
-        covariance: np.ndarray, marginal: Callable[[int], np.ndarray] | None = None,
+        covariance: np.ndarray, marginal: Callable[[int], np.ndarray] | None = None, chain: Chain | None = None,
     ) -> list[LoopClosure]:
         """Verified loop closures for keyframe ``k`` (see the module's docstring).
 
         ``poses``: every keyframe's estimate as rows ``x, y, theta``; ``covariance``:
         keyframe ``k``'s marginal covariance; ``marginal(i)``: an older keyframe's (None:
-        older keyframes are taken as exact).
+        older keyframes are taken as exact); ``chain``: the keyframes linked by odometry and scan
+        matches alone (``PoseGraph.chain``; None: windows come from the marginal only).
         """
         c = self.config
         if self._pending is not None and k - self._pending.keyframe > c.confirm_within:
@@ -184,20 +232,19 @@ class LoopCloser:
         points = points[np.hypot(points[:, 0], points[:, 1]) <= c.match_range]
         closures: list[LoopClosure] = []
         old = int(np.searchsorted(travel[: k + 1], travel[k] - c.min_travel, side="right"))  # keyframes before are old
-        reach = c.overlap_radius + t_window
-        for cand in self.candidates(k, poses, travel, reach):
+        for cand, t, h in self.candidates(k, poses, travel, t_window, h_window, chain):
             submap = self._submap(cand, keyframe_points[:old], poses)
             near = math.hypot(*(poses[cand, :2] - poses[k, :2])) <= c.overlap_radius
             found = self._plain(k, cand, points, submap, guess) if near else None
             if found is None and k - self._last_search >= c.search_every:
                 self._last_search = k
-                found = self._search(k, cand, points, submap, guess, guess, t_window, h_window)
+                found = self._search(k, cand, points, submap, guess, guess, t, h)
             self._admit(found, closures)
         t_reach, _ = uncertainty(covariance, c)
         if c.place_recognition.enabled and t_reach > c.translation_window[1] and k - self._last_recognition >= c.search_every:
             self._last_recognition = k
             self._describe(k, keyframe_points, poses)
-            far = c.overlap_radius + t_reach
+            reach, far = c.overlap_radius + t_window, c.overlap_radius + t_reach
             for found in self._recognise(k, guess, points, keyframe_points[:old], poses, covariance, marginal, reach, far):
                 self._admit(found, closures)
         self.accepted += len(closures)

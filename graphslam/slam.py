@@ -202,7 +202,8 @@ class GraphSlam:
         kf_points = [kf.points for kf in self.keyframes]
         covariance = self._graph.marginal_covariance(k)
         closures = self._loops.close(
-            k, points, np.asarray(self._travel), kf_points, self._kf, covariance, self._graph.marginal_covariance
+            k, points, np.asarray(self._travel), kf_points, self._kf, covariance, self._graph.marginal_covariance,
+            self._graph.chain(),
         )
         for c in closures:
             self._graph.add_loop_closure(

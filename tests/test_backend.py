@@ -121,3 +121,24 @@ def test_an_indeterminate_system_is_recovered_without_the_new_closures():
     graph.add_odometry(2, 3, Pose2(1.0, 0.0, 0.0))
     graph.update()  # the rebuilt solver goes on
     assert len(graph.poses()) == 4
+
+
+def test_the_chain_fuses_each_links_odometry_and_scan_match_but_holds_no_closure(truth):
+    graph, drifted = build(truth, 0.02)
+    chain = graph.chain()
+    np.testing.assert_allclose(chain.poses, [(p.x, p.y, p.theta) for p in drifted], atol=1e-9)  # odometry alone
+    odometry = graph.odometry_noise(drifted[4].between(drifted[5])).covariance()
+    np.testing.assert_allclose(chain.covariance[5], odometry)
+
+    match = np.diag([1e6, 1e6, 1e6])  # a scan match far surer than the odometry, with the true motion
+    graph.add_scan_match(4, 5, truth[4].between(truth[5]), match)
+    graph.add_loop_closure(0, 5, drifted[0].between(drifted[5]), np.eye(3) * 1e6)
+    chain = graph.chain()
+    assert chain.poses.shape == (len(drifted), 3) and chain.covariance.shape == (len(drifted), 3, 3)
+    np.testing.assert_allclose(chain.covariance[4], graph.odometry_noise(drifted[3].between(drifted[4])).covariance())
+    np.testing.assert_allclose(chain.covariance[5], np.linalg.inv(np.linalg.inv(odometry) + match))
+    link = Pose2(*chain.poses[4]).between(Pose2(*chain.poses[5]))
+    assert link.distance(truth[4].between(truth[5])) < 1e-4
+    assert abs(link.theta - truth[4].between(truth[5]).theta) < 1e-4
+    later = Pose2(*chain.poses[5]).between(Pose2(*chain.poses[9]))  # the links after it are odometry's again
+    assert later.distance(drifted[5].between(drifted[9])) < 1e-9

@@ -1,13 +1,15 @@
 """Loop-closure verification: plain closures, searched ones held back until an independent match agrees,
-windows from the marginal covariance, and the ambiguity test in a corridor."""
+windows from the marginal covariance narrowed by the chain's, and the ambiguity test in a corridor."""
 
 import math
 
+import gtsam
 import numpy as np
+import pytest
 
 from common.types import Pose2
-from graphslam.backend import BackendConfig, PoseGraph
-from graphslam.loop_closure import LoopCloser, LoopClosureConfig, window
+from graphslam.backend import BackendConfig, Chain, PoseGraph
+from graphslam.loop_closure import LoopCloser, LoopClosureConfig, chain_window, window
 from graphslam.registration import voxel_downsample
 from tests.synthetic import cast, loop_path, scan_at
 
@@ -39,6 +41,59 @@ def test_the_window_follows_the_marginal_covariance():
     t, r = window(LOOSE, config)
     assert t == 1.5 and r == 0.7  # 3 sigma of 0.5 m; 3 x 0.3 rad clipped to 0.7
     assert window(np.diag([4.0**2, 0.1**2, 0.01]), config)[0] == 6.0  # clipped
+
+
+def test_the_chain_bound_covers_sampled_chains_with_independent_or_shared_link_errors():
+    """First-order propagation of the links' covariances along a turning chain against 2000 sampled chains
+    (each link perturbed on the right, as GTSAM's between factor does): the bound covers chains whose links
+    err independently, and is reached when every link makes the same error."""
+    link = Pose2(0.5, 0.0, 0.08)
+    sigmas = np.array([0.02, 0.01, 0.005])
+    nominal = [Pose2(0.0, 0.0, 0.3)]
+    for _ in range(20):
+        nominal.append(nominal[-1].compose(link))
+    chain = Chain(as_rows(nominal), np.repeat(np.diag(sigmas**2)[None], len(nominal), axis=0))
+    t, r = chain_window(chain, as_rows(nominal), 0, 20, LoopClosureConfig(window_sigmas=1.0))
+
+    def spread(shared: bool) -> tuple[float, float]:
+        rng = np.random.default_rng(0)
+        ends = []
+        for _ in range(2000):
+            pose = gtsam.Pose2(*as_rows(nominal[:1])[0])
+            noise = rng.normal(0.0, sigmas, (20, 3))
+            for e in noise[:1].repeat(20, axis=0) if shared else noise:
+                pose = pose.compose(gtsam.Pose2(link.x, link.y, link.theta)).compose(gtsam.Pose2.Expmap(e))
+            ends.append((pose.x(), pose.y(), pose.theta()))
+        ends = np.array(ends)
+        return math.sqrt(np.linalg.eigvalsh(np.cov(ends[:, :2].T))[-1]), float(np.std(ends[:, 2]))
+
+    independent, shared = spread(False), spread(True)
+    assert t > 2 * independent[0] and r > 2 * independent[1]
+    assert 0.75 * t < shared[0] < 1.05 * t  # the turning chain spreads the shared errors over directions
+    assert shared[1] == pytest.approx(r, rel=0.05)
+
+
+@pytest.mark.parametrize(
+    "link_sigmas, chain_is_truth, searched",
+    [
+        ((0.001, 0.001, 1e-4), False, False),  # the chain is sure and agrees with the estimate: no room for a metre
+        ((0.05, 0.05, 0.02), False, True),  # loose links: the marginal's window stands
+        ((0.001, 0.001, 1e-4), True, True),  # other factors moved the estimate off the chain: the window covers it
+    ],
+)
+def test_the_window_covers_what_the_chain_between_the_two_allows(link_sigmas, chain_is_truth, searched):
+    """The marginal is loose, but the odometry and scan matches since the candidate may be tight: then the
+    pose cannot be a metre off relative to it, the window shrinks and no far-off closure is claimed, unless
+    the chain itself puts the pose there."""
+    path, points, travel = setup()
+    estimate = drifted(path, Pose2(0.8, -0.5, 0.6))
+    links = np.repeat(np.diag(np.square(link_sigmas))[None], len(path), axis=0)
+    chain = Chain(as_rows(path if chain_is_truth else estimate), links)
+    closer = LoopCloser(SEARCH)
+    assert closer.close(130, points[130], travel, points, as_rows(estimate), LOOSE, chain=chain) == []
+    assert (closer._pending is not None) == searched
+    if searched:
+        assert closer._pending.alignment.pose.distance(path[130]) < 0.05
 
 
 def test_plain_closure_on_a_slightly_drifted_revisit():
