@@ -59,7 +59,7 @@ def test_the_chain_bound_covers_sampled_chains_with_independent_or_shared_link_e
         rng = np.random.default_rng(0)
         ends = []
         for _ in range(2000):
-            pose = gtsam.Pose2(*as_rows(nominal[:1])[0])
+            pose = gtsam.Pose2(nominal[0].x, nominal[0].y, nominal[0].theta)
             noise = rng.normal(0.0, sigmas, (20, 3))
             for e in noise[:1].repeat(20, axis=0) if shared else noise:
                 pose = pose.compose(gtsam.Pose2(link.x, link.y, link.theta)).compose(gtsam.Pose2.Expmap(e))
