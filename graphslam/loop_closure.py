@@ -122,10 +122,10 @@ def relative_uncertainty(
         rot = np.array([[c, -s], [s, c]])
         return rot @ np.asarray(cov)[:2, :2] @ rot.T
 
-    gap = world(covariance, heading) - world(older, older_heading)
-    sigma_t = math.sqrt(max(float(np.linalg.eigvalsh(gap)[-1]), 0.0))
-    sigma_r = math.sqrt(max(float(covariance[2][2] - older[2][2]), 0.0))
-    return config.window_sigmas * sigma_t, config.window_sigmas * sigma_r
+    gap = np.zeros((3, 3))
+    gap[:2, :2] = world(covariance, heading) - world(older, older_heading)
+    gap[2, 2] = covariance[2][2] - older[2][2]
+    return uncertainty(gap, config)
 
 
 def chain_window(chain: Chain, poses: np.ndarray, older: int, k: int, config: LoopClosureConfig) -> tuple[float, float]:
@@ -184,30 +184,20 @@ class LoopCloser:
         self.recognised = 0  # places recognised beyond the window and verified
         self.implausible = 0  # recognised places beyond the uncertainty relative to them, not verified
 
-    def candidates(
-        self, k: int, poses: np.ndarray, travel: np.ndarray, t_window: float, h_window: float, chain: Chain | None
-    ) -> list[tuple[int, float, float]]:
-        """Past keyframes at least ``min_travel`` back along the path that keyframe ``k`` could be near, each
-        with its search windows: the marginal's (``t_window``, ``h_window``), narrowed to the uncertainty along
-        the ``chain`` between the two (None: not narrowed)."""
+    def candidates(self, k: int, poses: np.ndarray, travel: np.ndarray, reach: float) -> list[int]:
+        """Past keyframes at least ``min_travel`` back along the path and within ``reach`` of keyframe ``k``."""
         c = self.config
         old = np.nonzero(travel[k] - travel[:k] >= c.min_travel)[0]
         if len(old) == 0:
             return []
         d = np.hypot(poses[old, 0] - poses[k, 0], poses[old, 1] - poses[k, 1])
         near = np.argsort(d, kind="stable")
-        near = near[d[near] <= c.overlap_radius + t_window]
-        (t_lo, _), (r_lo, _) = c.translation_window, c.heading_window
-        picked: list[tuple[int, float, float]] = []
-        for i in old[near].tolist():
+        near = near[d[near] <= reach]
+        picked: list[int] = []
+        for i in old[near]:
             # skip candidates next to one already picked: they would verify the same place
-            if any(abs(i - j) <= c.submap_keyframes for j, _, _ in picked):
-                continue
-            t, h = t_window, h_window
-            if chain is not None:
-                t_chain, h_chain = chain_window(chain, poses, i, k, c)
-                t, h = min(t, max(t_chain, t_lo)), min(h, max(h_chain, r_lo))
-            picked.append((i, t, h))
+            if all(abs(int(i) - j) > c.submap_keyframes for j in picked):
+                picked.append(int(i))
             if len(picked) == c.max_candidates:
                 break
         return picked
@@ -232,19 +222,25 @@ class LoopCloser:
         points = points[np.hypot(points[:, 0], points[:, 1]) <= c.match_range]
         closures: list[LoopClosure] = []
         old = int(np.searchsorted(travel[: k + 1], travel[k] - c.min_travel, side="right"))  # keyframes before are old
-        for cand, t, h in self.candidates(k, poses, travel, t_window, h_window, chain):
+        reach = c.overlap_radius + t_window
+        for cand in self.candidates(k, poses, travel, reach):
             submap = self._submap(cand, keyframe_points[:old], poses)
             near = math.hypot(*(poses[cand, :2] - poses[k, :2])) <= c.overlap_radius
             found = self._plain(k, cand, points, submap, guess) if near else None
             if found is None and k - self._last_search >= c.search_every:
                 self._last_search = k
+                t, h = t_window, h_window
+                if chain is not None:  # narrowed to what the chain between the two allows
+                    (t_lo, _), (r_lo, _) = c.translation_window, c.heading_window
+                    t_chain, h_chain = chain_window(chain, poses, cand, k, c)
+                    t, h = min(t, max(t_chain, t_lo)), min(h, max(h_chain, r_lo))
                 found = self._search(k, cand, points, submap, guess, guess, t, h)
             self._admit(found, closures)
         t_reach, _ = uncertainty(covariance, c)
         if c.place_recognition.enabled and t_reach > c.translation_window[1] and k - self._last_recognition >= c.search_every:
             self._last_recognition = k
             self._describe(k, keyframe_points, poses)
-            reach, far = c.overlap_radius + t_window, c.overlap_radius + t_reach
+            far = c.overlap_radius + t_reach
             for found in self._recognise(k, guess, points, keyframe_points[:old], poses, covariance, marginal, reach, far):
                 self._admit(found, closures)
         self.accepted += len(closures)
