@@ -1,18 +1,27 @@
 """Accuracy of the engine on every shared log, as the median and the worst of perturbed runs.
 
     python benchmarks/bench_accuracy.py [--data ../shared/data] [--runs 5] [--workers 2] [--logs NAME ...]
-                                        [--set slam.KEY=VALUE ...]
+                                        [--set slam.KEY=VALUE ...] [--jitter 0.01] [--odometry log|truth]
 
 Each log with ground truth runs ``--runs`` times, the known initial heading
 perturbed by -2, -1, 0, 1, 2 × 1 mrad (a chaotic engine turns such a change into
-metres; a sound one into millimetres). Per run: ATE RMSE after SE(2) alignment,
-the relative error per step (Kümmerle et al. 2009), χ² per degree of freedom of
-the scan-match factors and of the loop closures against the ground truth (≈ 1 when
-their information is calibrated; the median of a calibrated χ²(3)/3 is 0.79), loop closures accepted,
-rejected and wrong (more than 0.3 m or 3° off the ground truth), wall time and
+metres; a sound one into millimetres). ``--jitter F`` also scales every
+continuous ``slam`` parameter of run k by its own factor drawn uniformly from
+1 ± F (seeded by k; the run at heading offset 0 keeps the defaults): a sound
+engine moves by centimetres when any of them moves by 1 %.
+
+Per run: ATE RMSE after SE(2) alignment, the relative error per step (Kümmerle
+et al. 2009), χ² per degree of freedom of the scan-match factors and of the loop
+closures against the ground truth (≈ 1 when their information is calibrated; the
+median of a calibrated χ²(3)/3 is 0.79), loop closures accepted, rejected and wrong (more than 0.3 m or 3° off the ground truth), wall time and
 real-time factor. ``mit-csail.clf`` has no ground truth here: its figure is the
 share of returns more than one cell from any wall of their own map (≤ 10 m),
 ≈ 0 for a consistent map.
+
+``--odometry truth`` replaces the log's odometry by its ground truth (interpolated
+at each odometry stamp): what is left of the ATE then comes from the scans, the
+engine's use of them and the reference's own disagreement with them, not from
+the wheels. It is a ceiling for the engine on that log, not a result.
 
 Every run is a process of its own (``--workers`` at a time), through the same
 engine as ``graphslam map``.
@@ -29,7 +38,10 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from common.settings import parse_overrides
+import numpy as np
+
+from common.settings import deep_merge, parse_overrides
+from node.config import MapConfig
 
 LOGS = (
     "intel-semisynth.clf",
@@ -48,6 +60,7 @@ import numpy as np
 from common.settings import load_config
 from common.types import Odometry, Pose2, Scan
 from graphslam.metrics import absolute_trajectory_error, relative_motion_error
+from graphslam.odometry import OdometryBuffer
 from graphslam.readers import open_log
 from graphslam.slam import GraphSlam
 from graphslam.trajectory import Trajectory, read_tum
@@ -58,6 +71,12 @@ from occupancy.metrics import stray_returns
 log, gt_path, dtheta = sys.argv[1], sys.argv[2], float(sys.argv[3])
 wrong_m, wrong_rad = float(sys.argv[4]), float(sys.argv[5])
 config = load_config(MapConfig, overrides=json.loads(sys.argv[6]))
+truth = None
+if sys.argv[7] == "truth":  # the wheels replaced by the reference, interpolated at their stamps
+    reference = read_tum(gt_path)
+    truth = OdometryBuffer(max_samples=len(reference.stamps) + 1)
+    for stamp, pose in reference.pairs():
+        truth.add(Odometry(stamp, pose))
 slam = GraphSlam(config.slam, Pose2(0.0, 0.0, dtheta))
 reader = open_log(log)
 scans, first, last = [], None, None
@@ -66,7 +85,7 @@ crash = None
 try:
     for item in reader:
         if isinstance(item, Odometry):
-            slam.add_odometry(item)
+            slam.add_odometry(item if truth is None else Odometry(item.stamp, truth.pose_at(item.stamp)))
         elif slam.add_scan(item) is not None:
             scans.append(item)
             first = item.stamp if first is None else first
@@ -110,9 +129,24 @@ print(json.dumps(out))
 """
 
 
-def run_one(log: Path, dtheta: float, overrides: dict) -> dict:
-    gt = Path(str(log).removesuffix(".gz").removesuffix(".clf") + ".gt.tum")
-    args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE), json.dumps(overrides)]
+def jittered(slam: dict, fraction: float, rng: np.random.Generator) -> dict:
+    """Every float of the ``slam`` settings (nested dicts) scaled by its own factor in 1 ± ``fraction``."""
+    out = {}
+    for key, value in slam.items():
+        if isinstance(value, dict):
+            out[key] = jittered(value, fraction, rng)
+        elif isinstance(value, float):
+            out[key] = value * (1.0 + fraction * rng.uniform(-1.0, 1.0))
+    return out
+
+
+def ground_truth(log: Path) -> Path:
+    return Path(str(log).removesuffix(".gz").removesuffix(".clf") + ".gt.tum")
+
+
+def run_one(log: Path, dtheta: float, overrides: dict, odometry: str) -> dict:
+    gt = ground_truth(log)
+    args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE), json.dumps(overrides), odometry]
     done = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True)
     if done.returncode != 0:
         return {"crash": (done.stderr.strip().splitlines() or ["?"])[-1]}
@@ -131,14 +165,23 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--logs", nargs="*", default=list(LOGS), help="file names under --data")
     parser.add_argument("--set", dest="overrides", action="append", default=[], help="a MapConfig key, e.g. slam.frontend.max_range=15")
+    parser.add_argument("--jitter", type=float, default=0.0, help="scale each continuous slam setting by 1 ± this, per run")
+    parser.add_argument("--odometry", choices=("log", "truth"), default="log",
+                        help="truth: the ground truth as odometry, the engine's ceiling (logs without ground truth are skipped)")
     args = parser.parse_args()
     overrides = parse_overrides(args.overrides)
     offsets = [1e-3 * (k - (args.runs - 1) / 2) for k in range(args.runs)]
-    jobs = [(name, d) for name in args.logs if (args.data / name).exists() for d in offsets]
+    names = [n for n in args.logs if (args.data / n).exists() and (args.odometry == "log" or ground_truth(args.data / n).exists())]
+    settings = [overrides] * len(offsets)
+    if args.jitter:
+        slam = MapConfig.model_validate(overrides).slam.model_dump()
+        settings = [overrides if d == 0.0 else deep_merge(overrides, {"slam": jittered(slam, args.jitter, np.random.default_rng(k))})
+                    for k, d in enumerate(offsets)]
+    jobs = [(name, d, o) for name in names for d, o in zip(offsets, settings)]
     with ThreadPoolExecutor(args.workers) as pool:
-        results = list(pool.map(lambda job: run_one(args.data / job[0], job[1], overrides), jobs))
+        results = list(pool.map(lambda job: run_one(args.data / job[0], job[1], job[2], args.odometry), jobs))
     by_log: dict[str, list[dict]] = {}
-    for (name, _), result in zip(jobs, results):
+    for (name, _, _), result in zip(jobs, results):
         by_log.setdefault(name, []).append(result)
 
     def cell(runs: list[dict], key: str, fmt: str) -> str:
@@ -147,6 +190,10 @@ def main() -> None:
 
     if args.overrides:
         print("settings: " + " ".join(args.overrides))
+    if args.jitter:
+        print(f"every continuous slam setting scaled by its own factor in 1 ± {args.jitter:g} per run (not the unperturbed one)")
+    if args.odometry == "truth":
+        print("odometry: the ground truth (a ceiling, not a result)")
     print(f"{len(offsets)} runs per log, initial heading offsets {', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; "
           "cells are median / worst")
     header = ("log", "ATE m", "RPE m", "RPE deg", "chi2/dof mean", "closures chi2/dof", "closures acc", "rej", "wrong", "wall s", "x real time", "stray")

@@ -31,7 +31,10 @@ When the pose is so uncertain that the window cannot cover it (``window_sigmas``
 standard deviations beyond the largest translation window), the place is
 recognised instead: the past keyframes within that reach whose surroundings look
 most alike (``graphslam.place_recognition``) are verified by a correlative search
-around the place and heading the recognition gives (steps 2 and 3).
+around the place and heading the recognition gives (steps 2 and 3). The
+descriptors are compared only at the relative headings the pose's marginal
+allows: a corridor seen from its other end looks as alike as from the right one,
+and the reversed heading would crowd out the right one.
 
 A recognised place is verified only when it is plausible *relative to the
 candidate*: the pose's uncertainty relative to it, bounded by the difference of
@@ -277,8 +280,12 @@ class LoopCloser:
         c, pc = self.config, self.config.place_recognition
         d = np.hypot(poses[: len(old_points), 0] - poses[k, 0], poses[: len(old_points), 1] - poses[k, 1])
         eligible = np.nonzero((d > near) & (d <= far))[0]
+        # a heading beyond what the pose's own marginal allows would be implausible below anyway
+        _, turn_reach = uncertainty(covariance, c)
+        expected = guess.theta - poses[eligible, 2]
+        tolerance = max(turn_reach, c.heading_window[0]) + pc.heading_window
         found: list[LoopClosure | None] = []
-        for place in self._places.query(k, eligible):
+        for place in self._places.query(k, eligible, expected, tolerance):
             if len(found) == pc.candidates:
                 break
             x, y, theta = poses[place.keyframe]

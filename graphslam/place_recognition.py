@@ -15,7 +15,10 @@ A query is compared with every eligible past keyframe in two steps:
    robot turns; the ``shortlist`` keyframes whose ring keys are closest go on.
 2. Their rasters are compared at every sector shift: the distance is the mean
    cosine distance of the columns where both rasters have points. The best shift
-   is the heading of the query relative to the candidate.
+   is the heading of the query relative to the candidate. When the caller knows
+   the relative heading to within a tolerance, only the shifts within it count: a
+   corridor looks nearly the same from both ends, and its best shift is as often
+   the reversed one as the right one.
 
 The best candidates and their relative headings are only hypotheses: the loop
 closer verifies each with a correlative search and ICP against the candidate's
@@ -85,9 +88,12 @@ class PlaceIndex:
         self._cells[self._size], self._keys[self._size] = self.describe(points)
         self._size += 1
 
-    def query(self, i: int, eligible: np.ndarray) -> list[Place]:
+    def query(
+        self, i: int, eligible: np.ndarray, expected: np.ndarray | None = None, tolerance: float = math.pi
+    ) -> list[Place]:
         """The places among keyframes ``eligible`` that look most like keyframe ``i``'s, best first: at most
-        ``shortlist``, none farther than ``max_distance``."""
+        ``shortlist``, none farther than ``max_distance``. ``expected``: keyframe ``i``'s heading relative to
+        each eligible one [rad], known to within ``tolerance``; only the headings within it are compared."""
         c = self.config
         eligible = np.asarray(eligible, int)
         raster, occupied = _unit_columns(self._cells[i])
@@ -95,7 +101,8 @@ class PlaceIndex:
             return []
         key = self._keys[i]
         gap = np.linalg.norm(self._keys[eligible] - key, axis=1)
-        shortlist = eligible[np.argsort(gap, kind="stable")[: c.shortlist]]
+        order = np.argsort(gap, kind="stable")[: c.shortlist]
+        shortlist = eligible[order]
         rasters, occupieds = _unit_columns(self._cells[shortlist])
         # similarity at every shift s: column j of the query against column j + s of the candidate
         spectrum = np.fft.rfft(rasters, axis=2) * np.conj(np.fft.rfft(raster, axis=1))[None]
@@ -104,10 +111,14 @@ class PlaceIndex:
             np.fft.rfft(occupieds, axis=1) * np.conj(np.fft.rfft(occupied))[None], n=c.sectors, axis=1
         ))  # columns occupied in both, at every shift
         distance = np.where(both >= 1, 1.0 - similarity / np.maximum(both, 1.0), 1.0)
+        # the query's column j is the candidate's j + s: the query is turned by s sectors
+        turns = (np.arange(c.sectors) * (2 * math.pi / c.sectors) + math.pi) % (2 * math.pi) - math.pi
+        if expected is not None:
+            off = np.abs(np.remainder(turns[None, :] - np.asarray(expected)[order, None] + math.pi, 2 * math.pi) - math.pi)
+            distance = np.where(off <= tolerance, distance, 1.0)
         shift = np.argmin(distance, axis=1)
         best = distance[np.arange(len(shortlist)), shift]
-        # the query's column j is the candidate's j + s: the query is turned by s sectors
-        heading = (shift * (2 * math.pi / c.sectors) + math.pi) % (2 * math.pi) - math.pi
+        heading = turns[shift]
         places = [
             Place(int(shortlist[i]), float(heading[i]), float(best[i]))
             for i in np.argsort(best, kind="stable")

@@ -46,3 +46,21 @@ def test_the_index_grows_past_its_first_capacity():
         index.add(scan_at(PLACES[k % 4], 0.0).points())
     assert len(index) == 150
     assert index.query(149, np.arange(100))[0].keyframe % 4 == 149 % 4
+
+
+def test_a_corridor_seen_from_its_other_end_takes_the_heading_the_estimate_allows():
+    """A straight corridor looks the same turned by half a turn; the expected heading picks the right one."""
+    x = np.arange(-15.0, 15.0, 0.05)
+    walls = np.vstack([np.column_stack((x, np.full_like(x, y))) for y in (-1.0, 1.0)])
+    turn = 0.3
+    c, s = math.cos(turn), math.sin(turn)
+    index = PlaceIndex(PlaceRecognitionConfig())
+    index.add(walls)
+    index.add(walls @ np.array([[c, -s], [s, c]]))  # the same place, seen turned by ``turn``
+    sector = 2 * math.pi / 60
+    for belief in (turn, turn + math.pi):
+        (found,) = index.query(1, np.array([0]), expected=np.array([belief]), tolerance=0.4)
+        assert abs(math.remainder(found.heading - belief, 2 * math.pi)) <= sector
+    unrestricted = [p.heading for p in index.query(1, np.array([0]))]
+    assert unrestricted and min(abs(math.remainder(h - turn, math.pi)) for h in unrestricted) <= sector
+    assert index.query(1, np.array([0]), expected=np.array([turn + math.pi / 2]), tolerance=0.4) == []
