@@ -163,9 +163,9 @@ def chain_window(chain: Chain, poses: np.ndarray, older: int, k: int, config: Lo
     )
 
 
-def window(covariance: np.ndarray, config: LoopClosureConfig) -> tuple[float, float]:
-    """Translation and heading search windows from a pose's 3×3 marginal covariance, clipped to the bounds."""
-    t, r = uncertainty(covariance, config)
+def window(reach: tuple[float, float], config: LoopClosureConfig) -> tuple[float, float]:
+    """Translation and heading search windows: a pose's ``uncertainty`` clipped to the bounds."""
+    t, r = reach
     (t_lo, t_hi), (r_lo, r_hi) = config.translation_window, config.heading_window
     return min(max(t, t_lo), t_hi), min(max(r, r_lo), r_hi)
 
@@ -221,7 +221,8 @@ class LoopCloser:
             self._pending = None
             self.unconfirmed += 1
         guess = Pose2(*poses[k])
-        t_window, h_window = window(covariance, c)
+        t_reach, r_reach = uncertainty(covariance, c)  # unclipped: recognition takes over beyond the window
+        t_window, h_window = window((t_reach, r_reach), c)
         points = points[np.hypot(points[:, 0], points[:, 1]) <= c.match_range]
         closures: list[LoopClosure] = []
         old = int(np.searchsorted(travel[: k + 1], travel[k] - c.min_travel, side="right"))  # keyframes before are old
@@ -239,12 +240,14 @@ class LoopCloser:
                     t, h = min(t, max(t_chain, t_lo)), min(h, max(h_chain, r_lo))
                 found = self._search(k, cand, points, submap, guess, guess, t, h)
             self._admit(found, closures)
-        t_reach, _ = uncertainty(covariance, c)
         if c.place_recognition.enabled and t_reach > c.translation_window[1] and k - self._last_recognition >= c.search_every:
             self._last_recognition = k
             self._describe(k, keyframe_points, poses)
             far = c.overlap_radius + t_reach
-            for found in self._recognise(k, guess, points, keyframe_points[:old], poses, covariance, marginal, reach, far):
+            recognised = self._recognise(
+                k, guess, points, keyframe_points[:old], poses, covariance, r_reach, marginal, reach, far
+            )
+            for found in recognised:
                 self._admit(found, closures)
         self.accepted += len(closures)
         return closures
@@ -272,16 +275,16 @@ class LoopCloser:
 
     def _recognise(
         self, k: int, guess: Pose2, points: np.ndarray, old_points: list[np.ndarray], poses: np.ndarray,
-        covariance: np.ndarray, marginal: Callable[[int], np.ndarray] | None, near: float, far: float,
+        covariance: np.ndarray, turn_reach: float, marginal: Callable[[int], np.ndarray] | None, near: float,
+        far: float,
     ) -> list[LoopClosure | None]:
         """Searched closures against the old keyframes between ``near`` and ``far`` of keyframe ``k``'s
         estimate ``guess`` that look most like its place and are plausible relative to it (None for those
-        that fail verification)."""
+        that fail verification). ``turn_reach``: the heading ``uncertainty`` of ``covariance``."""
         c, pc = self.config, self.config.place_recognition
         d = np.hypot(poses[: len(old_points), 0] - poses[k, 0], poses[: len(old_points), 1] - poses[k, 1])
         eligible = np.nonzero((d > near) & (d <= far))[0]
         # a heading beyond what the pose's own marginal allows would be implausible below anyway
-        _, turn_reach = uncertainty(covariance, c)
         expected = guess.theta - poses[eligible, 2]
         tolerance = max(turn_reach, c.heading_window[0]) + pc.heading_window
         found: list[LoopClosure | None] = []

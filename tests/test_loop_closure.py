@@ -9,7 +9,7 @@ import pytest
 
 from common.types import Pose2
 from graphslam.backend import BackendConfig, Chain, PoseGraph
-from graphslam.loop_closure import LoopCloser, LoopClosureConfig, chain_window, window
+from graphslam.loop_closure import LoopCloser, LoopClosureConfig, chain_window, uncertainty, window
 from graphslam.registration import voxel_downsample
 from tests.synthetic import cast, loop_path, scan_at
 
@@ -37,10 +37,10 @@ def drifted(path, drift: Pose2, start: int = 100):
 
 def test_the_window_follows_the_marginal_covariance():
     config = LoopClosureConfig()
-    assert window(TIGHT, config) == (0.5, 0.1)  # clipped to the least windows
-    t, r = window(LOOSE, config)
+    assert window(uncertainty(TIGHT, config), config) == (0.5, 0.1)  # clipped to the least windows
+    t, r = window(uncertainty(LOOSE, config), config)
     assert t == 1.5 and r == 0.7  # 3 sigma of 0.5 m; 3 x 0.3 rad clipped to 0.7
-    assert window(np.diag([4.0**2, 0.1**2, 0.01]), config)[0] == 6.0  # clipped
+    assert window(uncertainty(np.diag([4.0**2, 0.1**2, 0.01]), config), config)[0] == 6.0  # clipped
 
 
 def test_the_chain_bound_covers_sampled_chains_with_independent_or_shared_link_errors():
