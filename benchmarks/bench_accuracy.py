@@ -2,6 +2,7 @@
 
     python benchmarks/bench_accuracy.py [--data ../shared/data] [--runs 5] [--workers 2] [--logs NAME ...]
                                         [--set slam.KEY=VALUE ...] [--jitter 0.01] [--odometry log|truth]
+                                        [--compare REV]
 
 Each log with ground truth runs ``--runs`` times, the known initial heading
 perturbed by -2, -1, 0, 1, 2 × 1 mrad (a chaotic engine turns such a change into
@@ -23,8 +24,16 @@ at each odometry stamp): what is left of the ATE then comes from the scans, the
 engine's use of them and the reference's own disagreement with them, not from
 the wheels. It is a ceiling for the engine on that log, not a result.
 
+``--compare REV`` runs the same jobs in REV's tree too (a temporary git
+worktree) and prints both tables and the change of each median and worst: the
+baseline measured on the same machine in the same command, since figures from
+another machine or another day's load do not compare.
+
 Every run is a process of its own (``--workers`` at a time), through the same
-engine as ``graphslam map``.
+engine as ``graphslam map``. The output names the library versions, the CPU and
+each table's commit: the same commit can score differently elsewhere, since a
+last bit that another CPU or library version rounds differently is enough to
+move a chaotic run (see docs/accuracy.md, "Another machine").
 """
 
 from __future__ import annotations
@@ -32,16 +41,21 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import platform
 import statistics
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
 
 from common.settings import deep_merge, parse_overrides
 from node.config import MapConfig
+from worktree import CURRENT, checkout
 
 LOGS = (
     "intel-semisynth.clf",
@@ -57,6 +71,7 @@ CHILD = r"""
 import json, math, resource, sys, time
 import gtsam
 import numpy as np
+import graphslam
 from common.settings import load_config
 from common.types import Odometry, Pose2, Scan
 from graphslam.metrics import absolute_trajectory_error, relative_motion_error
@@ -94,7 +109,7 @@ try:
 except Exception as exc:  # a crash is a result here, reported as such
     crash = f"{type(exc).__name__}: " + (str(exc).strip().splitlines() or [""])[0]
 wall = time.perf_counter() - started
-out = {"wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
+out = {"tree": graphslam.__file__, "wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
        "closures_accepted": slam.summary()["loop_closures"]["accepted"],
        "closures_rejected": slam.summary()["loop_closures"]["rejected"]}
@@ -144,13 +159,41 @@ def ground_truth(log: Path) -> Path:
     return Path(str(log).removesuffix(".gz").removesuffix(".clf") + ".gt.tum")
 
 
-def run_one(log: Path, dtheta: float, overrides: dict, odometry: str) -> dict:
+def run_one(log: Path, dtheta: float, overrides: dict, odometry: str, tree: Path = CURRENT) -> dict:
+    """One run in a child process with ``tree`` first on the import path."""
+    log = log.resolve()  # the child runs in ``tree``: ``-c`` puts its working directory first on the path
     gt = ground_truth(log)
     args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE), json.dumps(overrides), odometry]
-    done = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True)
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    done = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True, env=env, cwd=tree, check=False)
     if done.returncode != 0:
         return {"crash": (done.stderr.strip().splitlines() or ["?"])[-1]}
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    if not Path(out["tree"]).resolve().is_relative_to(tree.resolve()):
+        raise SystemExit(f"the child imported {out['tree']}, not the tree {tree}")
+    return out
+
+
+def commit(tree: Path) -> str:
+    """``git describe`` of ``tree`` ("-dirty" when it has changes)."""
+    git = subprocess.run(["git", "-C", str(tree), "describe", "--always", "--dirty"], capture_output=True, text=True)
+    return git.stdout.strip() if git.returncode == 0 else "no git"
+
+
+def environment() -> str:
+    """What the figures were measured with besides the commit: library versions and CPU."""
+    libraries = []
+    for name in ("numpy", "gtsam", "kiss-icp"):
+        try:
+            libraries.append(f"{name} {version(name)}")
+        except PackageNotFoundError:
+            libraries.append(f"{name} ?")
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"python {platform.python_version()}, {', '.join(libraries)}; {cpu}"
 
 
 def _stats(runs: list[dict], key: str) -> tuple[float, float] | None:
@@ -158,44 +201,12 @@ def _stats(runs: list[dict], key: str) -> tuple[float, float] | None:
     return (statistics.median(values), max(values)) if values else None
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=Path(__file__).resolve().parents[1] / ".." / "shared" / "data")
-    parser.add_argument("--runs", type=int, default=5)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--logs", nargs="*", default=list(LOGS), help="file names under --data")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], help="a MapConfig key, e.g. slam.frontend.max_range=15")
-    parser.add_argument("--jitter", type=float, default=0.0, help="scale each continuous slam setting by 1 ± this, per run")
-    parser.add_argument("--odometry", choices=("log", "truth"), default="log",
-                        help="truth: the ground truth as odometry, the engine's ceiling (logs without ground truth are skipped)")
-    args = parser.parse_args()
-    overrides = parse_overrides(args.overrides)
-    offsets = [1e-3 * (k - (args.runs - 1) / 2) for k in range(args.runs)]
-    names = [n for n in args.logs if (args.data / n).exists() and (args.odometry == "log" or ground_truth(args.data / n).exists())]
-    settings = [overrides] * len(offsets)
-    if args.jitter:
-        slam = MapConfig.model_validate(overrides).slam.model_dump()
-        settings = [overrides if d == 0.0 else deep_merge(overrides, {"slam": jittered(slam, args.jitter, np.random.default_rng(k))})
-                    for k, d in enumerate(offsets)]
-    jobs = [(name, d, o) for name in names for d, o in zip(offsets, settings)]
-    with ThreadPoolExecutor(args.workers) as pool:
-        results = list(pool.map(lambda job: run_one(args.data / job[0], job[1], job[2], args.odometry), jobs))
-    by_log: dict[str, list[dict]] = {}
-    for (name, _, _), result in zip(jobs, results):
-        by_log.setdefault(name, []).append(result)
+def cell(runs: list[dict], key: str, fmt: str) -> str:
+    s = _stats(runs, key)
+    return "-" if s is None else f"{s[0]:{fmt}} / {s[1]:{fmt}}"
 
-    def cell(runs: list[dict], key: str, fmt: str) -> str:
-        s = _stats(runs, key)
-        return "-" if s is None else f"{s[0]:{fmt}} / {s[1]:{fmt}}"
 
-    if args.overrides:
-        print("settings: " + " ".join(args.overrides))
-    if args.jitter:
-        print(f"every continuous slam setting scaled by its own factor in 1 ± {args.jitter:g} per run (not the unperturbed one)")
-    if args.odometry == "truth":
-        print("odometry: the ground truth (a ceiling, not a result)")
-    print(f"{len(offsets)} runs per log, initial heading offsets {', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; "
-          "cells are median / worst")
+def print_table(by_log: dict[str, list[dict]]) -> None:
     header = ("log", "ATE m", "RPE m", "RPE deg", "chi2/dof mean", "closures chi2/dof", "closures acc", "rej", "wrong", "wall s", "x real time", "stray")
     print(" | ".join(header))
     for name, runs in by_log.items():
@@ -216,6 +227,66 @@ def main() -> None:
             cell(runs, "stray", ".3f"),
         ]
         print(" | ".join(row) + (f"   CRASHED {len(crashes)}x: {crashes[0]}" if crashes else ""), flush=True)
+
+
+def print_change(baseline: dict[str, list[dict]], current: dict[str, list[dict]]) -> None:
+    """Per log, how the median and the worst of the ATE (or MIT's stray returns) moved."""
+    print("change, current - baseline: median / worst")
+    for name, runs in current.items():
+        key = "ate" if any(r.get("ate") is not None for r in runs) else "stray"
+        before, after = _stats(baseline[name], key), _stats(runs, key)
+        change = "-" if before is None or after is None else f"{after[0] - before[0]:+.3f} / {after[1] - before[1]:+.3f}"
+        print(f"{name.split('.')[0]} {'ATE m' if key == 'ate' else 'stray'}: {change}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=CURRENT / ".." / "shared" / "data")
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--logs", nargs="*", default=list(LOGS), help="file names under --data")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], help="a MapConfig key, e.g. slam.frontend.max_range=15")
+    parser.add_argument("--jitter", type=float, default=0.0, help="scale each continuous slam setting by 1 ± this, per run")
+    parser.add_argument("--odometry", choices=("log", "truth"), default="log",
+                        help="truth: the ground truth as odometry, the engine's ceiling (logs without ground truth are skipped)")
+    parser.add_argument("--compare", metavar="REV", help="also run every job in REV's tree (a temporary git worktree)")
+    args = parser.parse_args()
+    overrides = parse_overrides(args.overrides)
+    offsets = [1e-3 * (k - (args.runs - 1) / 2) for k in range(args.runs)]
+    names = [n for n in args.logs if (args.data / n).exists() and (args.odometry == "log" or ground_truth(args.data / n).exists())]
+    settings = [overrides] * len(offsets)
+    if args.jitter:
+        slam = MapConfig.model_validate(overrides).slam.model_dump()
+        settings = [overrides if d == 0.0 else deep_merge(overrides, {"slam": jittered(slam, args.jitter, np.random.default_rng(k))})
+                    for k, d in enumerate(offsets)]
+    jobs = [(name, d, o) for name in names for d, o in zip(offsets, settings)]
+    with ExitStack() as stack:
+        trees = {"current": CURRENT}
+        if args.compare:
+            trees = {"baseline": stack.enter_context(checkout(args.compare)), **trees}
+        commits = {label: commit(tree) for label, tree in trees.items()}
+        runs = [(label, job) for job in jobs for label in trees]  # interleaved: load on the machine hits both
+        with ThreadPoolExecutor(args.workers) as pool:
+            results = list(pool.map(lambda run: run_one(args.data / run[1][0], run[1][1], run[1][2], args.odometry, trees[run[0]]), runs))
+    by_tree: dict[str, dict[str, list[dict]]] = {label: {} for label in trees}
+    for (label, (name, _, _)), result in zip(runs, results):
+        by_tree[label].setdefault(name, []).append(result)
+
+    print(environment())
+    if args.overrides:
+        print("settings: " + " ".join(args.overrides))
+    if args.jitter:
+        print(f"every continuous slam setting scaled by its own factor in 1 ± {args.jitter:g} per run (not the unperturbed one)")
+    if args.odometry == "truth":
+        print("odometry: the ground truth (a ceiling, not a result)")
+    print(f"{len(offsets)} runs per log, initial heading offsets {', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; "
+          "cells are median / worst")
+    for label, by_log in by_tree.items():
+        print(f"\n{label}: commit {commits[label]}" if args.compare else f"commit {commits[label]}")
+        print_table(by_log)
+    if args.compare:
+        print()
+        print_change(by_tree["baseline"], by_tree["current"])
 
 
 if __name__ == "__main__":

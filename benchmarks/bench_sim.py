@@ -33,7 +33,6 @@ import resource
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -41,6 +40,7 @@ from pathlib import Path
 from sim.batch import Job, parse_seeds, run_batch
 from sim.runner import run
 from sim.scenario import load_scenario
+from worktree import CURRENT, checkout
 
 SCENARIOS = tuple(f"thesis-{i}" for i in range(1, 7))
 BUDGET_S = 15 * 60
@@ -131,30 +131,24 @@ def _differences(base: dict, current: dict) -> list[str]:
 
 def compare(rev: str, subset: list[tuple[str, int]], steps: int, rounds: int) -> None:
     """Run ``subset`` in ``rev``'s tree and in this one, interleaved; print CPU, speed-ups, agreement."""
-    current = Path(__file__).resolve().parents[1]
-    with tempfile.TemporaryDirectory(prefix="bench_sim_") as scratch:
-        baseline = Path(scratch) / "baseline"
-        subprocess.run(["git", "-C", str(current), "worktree", "add", "--detach", "--quiet", str(baseline), rev], check=True)
-        try:
-            trees = {"baseline": baseline, "current": current}
-            cpu: dict[str, dict[tuple[str, int], list[float]]] = {t: defaultdict(list) for t in trees}
-            in_run: dict[str, dict[tuple[str, int], list[float]]] = {t: defaultdict(list) for t in trees}
-            results: dict[str, dict] = {}
-            for r in range(rounds):
-                order = ("baseline", "current") if r % 2 == 0 else ("current", "baseline")
-                for job in subset:
-                    for tree in order:
-                        results[tree] = _child_run(trees[tree], *job, steps)
-                        cpu[tree][job].append(results[tree]["cpu_s"])
-                        in_run[tree][job].append(results[tree]["run_cpu_s"])
-                    diffs = _differences(results["baseline"], results["current"]) if r == 0 else []
-                    print(f"round {r + 1} {job[0]} seed {job[1]}: baseline {cpu['baseline'][job][-1]:6.1f} CPU s, "
-                          f"current {cpu['current'][job][-1]:6.1f} CPU s"
-                          + ("" if r else ", measures " + ("identical" if not diffs else f"differ in {len(diffs)}")), flush=True)
-                    for line in diffs:
-                        print(f"    {line}")
-        finally:
-            subprocess.run(["git", "-C", str(current), "worktree", "remove", "--force", str(baseline)], check=False)
+    with checkout(rev) as baseline:
+        trees = {"baseline": baseline, "current": CURRENT}
+        cpu: dict[str, dict[tuple[str, int], list[float]]] = {t: defaultdict(list) for t in trees}
+        in_run: dict[str, dict[tuple[str, int], list[float]]] = {t: defaultdict(list) for t in trees}
+        results: dict[str, dict] = {}
+        for r in range(rounds):
+            order = ("baseline", "current") if r % 2 == 0 else ("current", "baseline")
+            for job in subset:
+                for tree in order:
+                    results[tree] = _child_run(trees[tree], *job, steps)
+                    cpu[tree][job].append(results[tree]["cpu_s"])
+                    in_run[tree][job].append(results[tree]["run_cpu_s"])
+                diffs = _differences(results["baseline"], results["current"]) if r == 0 else []
+                print(f"round {r + 1} {job[0]} seed {job[1]}: baseline {cpu['baseline'][job][-1]:6.1f} CPU s, "
+                      f"current {cpu['current'][job][-1]:6.1f} CPU s"
+                      + ("" if r else ", measures " + ("identical" if not diffs else f"differ in {len(diffs)}")), flush=True)
+                for line in diffs:
+                    print(f"    {line}")
     length = f"{steps} steps" if steps else "full length"
     print(f"\n{rev} (baseline) vs the working tree, {len(subset)} runs of {length}, {rounds} rounds, child CPU s:")
     print(f"{'run':18s} {'baseline':>9s} {'current':>9s} {'speed-up':>9s}   (in run() alone: baseline, current, speed-up)")
