@@ -1,6 +1,6 @@
 """The live page in a real browser: headless Chromium (Debian's ``chromium``, driven by Playwright) watching
-`graphslam sim thesis-1 --serve 127.0.0.1:PORT` from start to finish (half its 2000 steps, to keep the
-default suite fast).
+`graphslam sim thesis-1 --serve 127.0.0.1:PORT` from start to finish (all its 2000 steps: on a fast machine
+half of them end before the page has seen every map change).
 
 Playwright's own browser download is not used: the test launches the system
 Chromium through ``executable_path`` (``$CHROMIUM`` or ``chromium`` on PATH;
@@ -23,7 +23,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = 5  # thesis-1
-STEPS = 1000
+STEPS = 2000
 
 #: every robot card's maps drawn into a canvas and hashed, so a test sees what the browser shows
 MAP_DIGESTS = """() => [...document.querySelectorAll('section.run .robot')].map(card => {
@@ -93,14 +93,16 @@ def test_the_live_page_shows_five_robots_maps_changing_decisions_growing_and_the
             ).json_value()
             decisions = _decisions(page)
             assert page.text_content("#status") == "running"
-            # ... and changes while the run goes on (each robot's, seen at any poll; a map reloading reads null)
-            page.wait_for_function(
+            # ... and changes while the run goes on: each robot's, seen at any poll while the page still says
+            # "running" (a map reloading reads null); polling stops early if the run finishes first
+            changed = page.wait_for_function(
                 f"() => {{ const first = {json.dumps(first)}; window.changed = window.changed || new Set();"
-                f" ({MAP_DIGESTS})().forEach((d, i) => {{ if (d !== null && d !== first[i]) window.changed.add(i); }});"
-                f" return window.changed.size === {ROBOTS}; }}",
+                " const running = document.getElementById('status').textContent === 'running';"
+                f" if (running) ({MAP_DIGESTS})().forEach((d, i) => {{ if (d !== null && d !== first[i]) window.changed.add(i); }});"
+                f" return (window.changed.size === {ROBOTS} || !running) && {{ count: window.changed.size }}; }}",
                 timeout=30_000,
-            )
-            assert "running" in page.text_content("section.run .run-progress")
+            ).json_value()["count"]
+            assert changed == ROBOTS, f"only {changed} of {ROBOTS} robots' maps changed while the run went on"
             page.wait_for_function(f"() => parseInt(document.querySelector('section.run .decisions-total').textContent) > {decisions}",
                                    timeout=30_000)
             assert page.locator("section.run table.decisions tbody tr").count() >= 1
