@@ -55,7 +55,7 @@ import numpy as np
 
 from common.settings import deep_merge, parse_overrides
 from node.config import MapConfig
-from worktree import CURRENT, checkout
+from worktree import CURRENT, checkout, require_imported_from
 
 LOGS = (
     "intel-semisynth.clf",
@@ -169,8 +169,7 @@ def run_one(log: Path, dtheta: float, overrides: dict, odometry: str, tree: Path
     if done.returncode != 0:
         return {"crash": (done.stderr.strip().splitlines() or ["?"])[-1]}
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    if not Path(out["tree"]).resolve().is_relative_to(tree.resolve()):
-        raise SystemExit(f"the child imported {out['tree']}, not the tree {tree}")
+    require_imported_from(tree, out["tree"])
     return out
 
 

@@ -40,7 +40,7 @@ from pathlib import Path
 from sim.batch import Job, parse_seeds, run_batch
 from sim.runner import run
 from sim.scenario import load_scenario
-from worktree import CURRENT, checkout
+from worktree import CURRENT, checkout, require_imported_from
 
 SCENARIOS = tuple(f"thesis-{i}" for i in range(1, 7))
 BUDGET_S = 15 * 60
@@ -113,8 +113,7 @@ def _child_run(tree: Path, name: str, seed: int, steps: int) -> dict:
     if done.returncode != 0:
         raise SystemExit(f"{name} seed {seed} failed in {tree}: {(done.stderr.strip().splitlines() or ['?'])[-1]}")
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    if not Path(out["tree"]).resolve().is_relative_to(tree.resolve()):
-        raise SystemExit(f"the child imported {out['tree']}, not the tree {tree}")
+    require_imported_from(tree, out["tree"])
     out["cpu_s"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return out
 

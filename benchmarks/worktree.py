@@ -24,3 +24,10 @@ def checkout(rev: str) -> Iterator[Path]:
             yield tree
         finally:
             subprocess.run(["git", "-C", str(CURRENT), "worktree", "remove", "--force", str(tree)], check=False)
+
+
+def require_imported_from(tree: Path, module_file: str) -> None:
+    """Stop the benchmark unless a child's ``module_file`` lies in ``tree``: a child that imported the other
+    tree (an editable install, its working directory) would measure the wrong code."""
+    if not Path(module_file).resolve().is_relative_to(tree.resolve()):
+        raise SystemExit(f"the child imported {module_file}, not the tree {tree}")
