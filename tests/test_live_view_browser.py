@@ -94,10 +94,12 @@ def test_the_live_page_shows_five_robots_maps_changing_decisions_growing_and_the
             decisions = _decisions(page)
             assert page.text_content("#status") == "running"
             # ... and changes while the run goes on: each robot's, seen at any poll while the page still says
-            # "running" (a map reloading reads null); polling stops early if the run finishes first
+            # "running" in its status and its progress line (a map reloading reads null); polling stops early
+            # if the run finishes first
             changed = page.wait_for_function(
                 f"() => {{ const first = {json.dumps(first)}; window.changed = window.changed || new Set();"
-                " const running = document.getElementById('status').textContent === 'running';"
+                " const running = document.getElementById('status').textContent === 'running'"
+                " && document.querySelector('section.run .run-progress').textContent.includes('running');"
                 f" if (running) ({MAP_DIGESTS})().forEach((d, i) => {{ if (d !== null && d !== first[i]) window.changed.add(i); }});"
                 f" return (window.changed.size === {ROBOTS} || !running) && {{ count: window.changed.size }}; }}",
                 timeout=30_000,
