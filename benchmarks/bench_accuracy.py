@@ -2,7 +2,7 @@
 
     python benchmarks/bench_accuracy.py [--data ../shared/data] [--runs 5] [--workers 2] [--logs NAME ...]
                                         [--set slam.KEY=VALUE ...] [--jitter 0.01] [--odometry log|truth]
-                                        [--compare REV]
+                                        [--compare REV] [--dispatch native v3]
 
 Each log with ground truth runs ``--runs`` times, the known initial heading
 perturbed by -2, -1, 0, 1, 2 × 1 mrad (a chaotic engine turns such a change into
@@ -30,10 +30,14 @@ baseline measured on the same machine in the same command, since figures from
 another machine or another day's load do not compare.
 
 Every run is a process of its own (``--workers`` at a time), through the same
-engine as ``graphslam map``. The output names the library versions, the CPU and
-each table's commit: the same commit can score differently elsewhere, since a
-last bit that another CPU or library version rounds differently is enough to
-move a chaotic run (see docs/accuracy.md, "Another machine").
+engine as ``graphslam map``. The output names the library versions, the CPU,
+numpy's SIMD extensions, the BLAS kernels and each table's commit: the same
+commit can score differently elsewhere, since a last bit that another CPU or
+library version rounds differently is enough to move a chaotic run (see
+docs/accuracy.md, "Another machine"). ``--dispatch native v3`` runs every job
+twice, once as this CPU allows and once held to x86-64-v3 code paths (numpy
+without AVX-512, OpenBLAS's Haswell kernels), so one machine shows some of the
+spread another machine would add.
 """
 
 from __future__ import annotations
@@ -52,6 +56,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_info
 
 from common.settings import deep_merge, parse_overrides
 from node.config import MapConfig
@@ -109,7 +114,8 @@ try:
 except Exception as exc:  # a crash is a result here, reported as such
     crash = f"{type(exc).__name__}: " + (str(exc).strip().splitlines() or [""])[0]
 wall = time.perf_counter() - started
-out = {"tree": graphslam.__file__, "wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
+out = {"tree": graphslam.__file__, "simd": np.show_config(mode="dicts")["SIMD Extensions"]["found"],
+       "wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
        "closures_accepted": slam.summary()["loop_closures"]["accepted"],
        "closures_rejected": slam.summary()["loop_closures"]["rejected"]}
@@ -159,17 +165,31 @@ def ground_truth(log: Path) -> Path:
     return Path(str(log).removesuffix(".gz").removesuffix(".clf") + ".gt.tum")
 
 
-def run_one(log: Path, dtheta: float, overrides: dict, odometry: str, tree: Path = CURRENT) -> dict:
-    """One run in a child process with ``tree`` first on the import path."""
+#: numeric code paths a run's process can be held to, by environment variables: the same code and log score
+#: differently where numpy's SIMD loops and OpenBLAS's kernels round differently, i.e. on another machine
+DISPATCH = {
+    "native": {},  # what this CPU offers
+    "v3": {  # as on an x86-64-v3 CPU without AVX-512: numpy's loops capped at X86_V3, OpenBLAS's Haswell kernels
+        "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
+        "OPENBLAS_CORETYPE": "Haswell",
+    },
+}
+
+
+def run_one(log: Path, dtheta: float, overrides: dict, odometry: str, tree: Path = CURRENT, dispatch: str = "native") -> dict:
+    """One run in a child process with ``tree`` first on the import path and ``DISPATCH[dispatch]`` in its
+    environment."""
     log = log.resolve()  # the child runs in ``tree``: ``-c`` puts its working directory first on the path
     gt = ground_truth(log)
     args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE), json.dumps(overrides), odometry]
-    env = {**os.environ, "PYTHONPATH": str(tree)}
+    env = {**os.environ, **DISPATCH[dispatch], "PYTHONPATH": str(tree)}
     done = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True, env=env, cwd=tree, check=False)
     if done.returncode != 0:
         return {"crash": (done.stderr.strip().splitlines() or ["?"])[-1]}
     out = json.loads(done.stdout.strip().splitlines()[-1])
     require_imported_from(tree, out["tree"])
+    if dispatch == "v3" and "X86_V4" in out["simd"]:
+        raise SystemExit(f"the child ran with numpy's {out['simd']}, not held to x86-64-v3")
     return out
 
 
@@ -180,7 +200,9 @@ def commit(tree: Path) -> str:
 
 
 def environment() -> str:
-    """What the figures were measured with besides the commit: library versions and CPU."""
+    """What the figures were measured with besides the commit: library versions, the CPU, the SIMD
+    extensions numpy dispatches to on it and OpenBLAS's kernel. Each changes last bits, and the logs where
+    loops are rare amplify them (docs/accuracy.md, "Another machine")."""
     libraries = []
     for name in ("numpy", "gtsam", "kiss-icp"):
         try:
@@ -188,11 +210,23 @@ def environment() -> str:
         except PackageNotFoundError:
             libraries.append(f"{name} ?")
     cpu = platform.processor() or platform.machine()
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name"))
-    except (OSError, StopIteration):
+    try:  # the first processor's fields; a model name alone ("AMD EPYC") can hide two generations
+        fields = dict(
+            (key.strip(), value.strip())
+            for key, _, value in (line.partition(":") for line in Path("/proc/cpuinfo").read_text().split("\n\n")[0].splitlines())
+        )
+        cpu = f"{fields['model name']} (family {fields['cpu family']}, model {fields['model']})"
+    except (OSError, KeyError):
         pass
-    return f"python {platform.python_version()}, {', '.join(libraries)}; {cpu}"
+    simd = np.show_config(mode="dicts").get("SIMD Extensions", {}).get("found") or ["baseline only"]
+    blas = [  # each wheel that bundles a BLAS: "numpy.libs" holds numpy's
+        f"{Path(lib['filepath']).parent.name.removesuffix('.libs')} {lib.get('architecture', '?')}"
+        for lib in threadpool_info() if lib["user_api"] == "blas"
+    ]
+    return (
+        f"python {platform.python_version()}, {', '.join(libraries)}; {cpu}; "
+        f"numpy SIMD {' '.join(simd)}; BLAS kernels {', '.join(blas) or '?'}"
+    )
 
 
 def _stats(runs: list[dict], key: str) -> tuple[float, float] | None:
@@ -249,6 +283,8 @@ def main() -> None:
     parser.add_argument("--odometry", choices=("log", "truth"), default="log",
                         help="truth: the ground truth as odometry, the engine's ceiling (logs without ground truth are skipped)")
     parser.add_argument("--compare", metavar="REV", help="also run every job in REV's tree (a temporary git worktree)")
+    parser.add_argument("--dispatch", nargs="+", choices=list(DISPATCH), default=["native"],
+                        help="run every job under each of these numeric code paths (v3: as without AVX-512)")
     args = parser.parse_args()
     overrides = parse_overrides(args.overrides)
     offsets = [1e-3 * (k - (args.runs - 1) / 2) for k in range(args.runs)]
@@ -258,7 +294,7 @@ def main() -> None:
         slam = MapConfig.model_validate(overrides).slam.model_dump()
         settings = [overrides if d == 0.0 else deep_merge(overrides, {"slam": jittered(slam, args.jitter, np.random.default_rng(k))})
                     for k, d in enumerate(offsets)]
-    jobs = [(name, d, o) for name in names for d, o in zip(offsets, settings)]
+    jobs = [(name, d, o, v) for name in names for d, o in zip(offsets, settings) for v in args.dispatch]
     with ExitStack() as stack:
         trees = {"current": CURRENT}
         if args.compare:
@@ -266,9 +302,11 @@ def main() -> None:
         commits = {label: commit(tree) for label, tree in trees.items()}
         runs = [(label, job) for job in jobs for label in trees]  # interleaved: load on the machine hits both
         with ThreadPoolExecutor(args.workers) as pool:
-            results = list(pool.map(lambda run: run_one(args.data / run[1][0], run[1][1], run[1][2], args.odometry, trees[run[0]]), runs))
+            results = list(pool.map(
+                lambda run: run_one(args.data / run[1][0], run[1][1], run[1][2], args.odometry, trees[run[0]], run[1][3]), runs
+            ))
     by_tree: dict[str, dict[str, list[dict]]] = {label: {} for label in trees}
-    for (label, (name, _, _)), result in zip(runs, results):
+    for (label, (name, _, _, _)), result in zip(runs, results):
         by_tree[label].setdefault(name, []).append(result)
 
     print(environment())
@@ -278,8 +316,10 @@ def main() -> None:
         print(f"every continuous slam setting scaled by its own factor in 1 ± {args.jitter:g} per run (not the unperturbed one)")
     if args.odometry == "truth":
         print("odometry: the ground truth (a ceiling, not a result)")
-    print(f"{len(offsets)} runs per log, initial heading offsets {', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; "
-          "cells are median / worst")
+    if args.dispatch != ["native"]:
+        print(f"each run under the numeric code paths {', '.join(args.dispatch)} (cells over all of them)")
+    print(f"{len(offsets) * len(args.dispatch)} runs per log, initial heading offsets "
+          f"{', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; cells are median / worst")
     for label, by_log in by_tree.items():
         print(f"\n{label}: commit {commits[label]}" if args.compare else f"commit {commits[label]}")
         print_table(by_log)
