@@ -47,9 +47,11 @@ import json
 import math
 import os
 import platform
+import signal
 import statistics
 import subprocess
 import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 from importlib.metadata import PackageNotFoundError, version
@@ -176,6 +178,24 @@ DISPATCH = {
 }
 
 
+#: the children of the jobs running now, and whether the benchmark is being stopped (Ctrl-C, a kill)
+_running: set[subprocess.Popen] = set()
+_stopping = threading.Event()
+
+
+def _child(argv: list[str], env: dict, cwd: Path) -> tuple[int, str, str]:
+    """Run one child to its end, or until the benchmark stops it: return code, stdout, stderr."""
+    if _stopping.is_set():
+        return -signal.SIGTERM, "", "stopped"
+    with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd) as proc:
+        _running.add(proc)
+        try:
+            out, err = proc.communicate()
+        finally:
+            _running.discard(proc)
+    return proc.returncode, out, err
+
+
 def run_one(log: Path, dtheta: float, overrides: dict, odometry: str, tree: Path = CURRENT, dispatch: str = "native") -> dict:
     """One run in a child process with ``tree`` first on the import path and ``DISPATCH[dispatch]`` in its
     environment."""
@@ -183,10 +203,10 @@ def run_one(log: Path, dtheta: float, overrides: dict, odometry: str, tree: Path
     gt = ground_truth(log)
     args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE), json.dumps(overrides), odometry]
     env = {**os.environ, **DISPATCH[dispatch], "PYTHONPATH": str(tree)}
-    done = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True, env=env, cwd=tree, check=False)
-    if done.returncode != 0:
-        return {"crash": (done.stderr.strip().splitlines() or ["?"])[-1]}
-    out = json.loads(done.stdout.strip().splitlines()[-1])
+    returncode, stdout, stderr = _child([sys.executable, "-c", CHILD, *args], env, tree)
+    if returncode != 0:
+        return {"crash": (stderr.strip().splitlines() or ["?"])[-1]}
+    out = json.loads(stdout.strip().splitlines()[-1])
     require_imported_from(tree, out["tree"])
     if dispatch == "v3" and "X86_V4" in out["simd"]:
         raise SystemExit(f"the child ran with numpy's {out['simd']}, not held to x86-64-v3")
@@ -286,6 +306,7 @@ def main() -> None:
     parser.add_argument("--dispatch", nargs="+", choices=list(DISPATCH), default=["native"],
                         help="run every job under each of these numeric code paths (v3: as without AVX-512)")
     args = parser.parse_args()
+    signal.signal(signal.SIGTERM, lambda signum, _: sys.exit(128 + signum))  # a kill cleans up as Ctrl-C does
     overrides = parse_overrides(args.overrides)
     offsets = [1e-3 * (k - (args.runs - 1) / 2) for k in range(args.runs)]
     names = [n for n in args.logs if (args.data / n).exists() and (args.odometry == "log" or ground_truth(args.data / n).exists())]
@@ -301,10 +322,19 @@ def main() -> None:
             trees = {"baseline": stack.enter_context(checkout(args.compare)), **trees}
         commits = {label: commit(tree) for label, tree in trees.items()}
         runs = [(label, job) for job in jobs for label in trees]  # interleaved: load on the machine hits both
-        with ThreadPoolExecutor(args.workers) as pool:
+        pool = ThreadPoolExecutor(args.workers)
+        try:
             results = list(pool.map(
                 lambda run: run_one(args.data / run[1][0], run[1][1], run[1][2], args.odometry, trees[run[0]], run[1][3]), runs
             ))
+        except BaseException:  # Ctrl-C or a kill: drop the jobs not started, end the running ones, then clean up
+            _stopping.set()
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in list(_running):
+                proc.kill()
+            raise
+        finally:
+            pool.shutdown()
     by_tree: dict[str, dict[str, list[dict]]] = {label: {} for label in trees}
     for (label, (name, _, _, _)), result in zip(runs, results):
         by_tree[label].setdefault(name, []).append(result)

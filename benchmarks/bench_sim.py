@@ -30,6 +30,7 @@ import json
 import os
 import pstats
 import resource
+import signal
 import statistics
 import subprocess
 import sys
@@ -183,6 +184,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000, help="compare mode: steps per run (0 = full length)")
     parser.add_argument("--rounds", type=int, default=3, help="compare mode: interleaved rounds")
     args = parser.parse_args()
+    signal.signal(signal.SIGTERM, lambda signum, _: sys.exit(128 + signum))  # a kill ends the child and the worktree too
     if args.compare:
         compare(args.compare, parse_subset(args.subset), args.steps, args.rounds)
         return
