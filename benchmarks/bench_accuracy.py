@@ -208,8 +208,9 @@ def run_one(log: Path, dtheta: float, overrides: dict, odometry: str, tree: Path
         return {"crash": (stderr.strip().splitlines() or ["?"])[-1]}
     out = json.loads(stdout.strip().splitlines()[-1])
     require_imported_from(tree, out["tree"])
-    if dispatch == "v3" and "X86_V4" in out["simd"]:
-        raise SystemExit(f"the child ran with numpy's {out['simd']}, not held to x86-64-v3")
+    held_off = set(DISPATCH[dispatch].get("NPY_DISABLE_CPU_FEATURES", "").split()) & set(out["simd"])
+    if held_off:
+        raise SystemExit(f"the child ran with numpy's {' '.join(sorted(held_off))}, which --dispatch {dispatch} disables")
     return out
 
 
@@ -221,8 +222,8 @@ def commit(tree: Path) -> str:
 
 def environment() -> str:
     """What the figures were measured with besides the commit: library versions, the CPU, the SIMD
-    extensions numpy dispatches to on it and OpenBLAS's kernel. Each changes last bits, and the logs where
-    loops are rare amplify them (docs/accuracy.md, "Another machine")."""
+    extensions numpy dispatches to on it and the kernel of each bundled OpenBLAS. Each changes last bits, and
+    the logs where loops are rare amplify them (docs/accuracy.md, "Another machine")."""
     libraries = []
     for name in ("numpy", "gtsam", "kiss-icp"):
         try:
