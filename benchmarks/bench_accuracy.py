@@ -30,14 +30,16 @@ baseline measured on the same machine in the same command, since figures from
 another machine or another day's load do not compare.
 
 Every run is a process of its own (``--workers`` at a time), through the same
-engine as ``graphslam map``. The output names the library versions, the CPU,
-numpy's SIMD extensions, the BLAS kernels and each table's commit: the same
-commit can score differently elsewhere, since a last bit that another CPU or
-library version rounds differently is enough to move a chaotic run (see
-docs/accuracy.md, "Another machine"). ``--dispatch native v3`` runs every job
-twice, once as this CPU allows and once held to x86-64-v3 code paths (numpy
-without AVX-512, OpenBLAS's Haswell kernels), so one machine shows some of the
-spread another machine would add.
+engine as ``graphslam map``. After each table comes every log's worst run and, for
+the working tree's runs without ``--set``, ``--jitter`` or ``--odometry truth``, the
+``graphslam map`` command that maps it again, bit for bit on the same machine, to
+trace it. The output names the library versions, the CPU, numpy's SIMD extensions,
+the BLAS kernels and each table's commit: the same commit can score differently
+elsewhere, since a last bit that another CPU or library version rounds differently
+is enough to move a chaotic run (see docs/accuracy.md, "Another machine").
+``--dispatch native v3`` runs every job twice, once as this CPU allows and once
+held to x86-64-v3 code paths (numpy without AVX-512, OpenBLAS's Haswell kernels),
+so one machine shows some of the spread another machine would add.
 """
 
 from __future__ import annotations
@@ -283,6 +285,24 @@ def print_table(by_log: dict[str, list[dict]]) -> None:
         print(" | ".join(row) + (f"   CRASHED {len(crashes)}x: {crashes[0]}" if crashes else ""), flush=True)
 
 
+def print_worst(by_log: dict[str, list[dict]], data: Path, rerunnable: bool) -> None:
+    """Per log, which run was the worst and, if ``rerunnable``, the ``graphslam map`` command that gives the
+    same trajectory, to trace it."""
+    print("worst runs:")
+    for name, runs in by_log.items():
+        key = "ate" if any(r.get("ate") is not None for r in runs) else "stray"
+        scored = [r for r in runs if r.get(key) is not None]
+        if not scored:
+            continue
+        worst = max(scored, key=lambda r: r[key])
+        offset, dispatch = worst["offset"], worst["dispatch"]
+        line = f"  {name.split('.')[0]}: {key} {worst[key]:.3f}, initial heading {1e3 * offset:+.1f} mrad, code paths {dispatch}"
+        if rerunnable:
+            env = "".join(f'{k}="{v}" ' for k, v in DISPATCH[dispatch].items())
+            line += f"\n    {env}graphslam map {(data / name).resolve()} --initial-pose 0,0,{offset!r}"
+        print(line)
+
+
 def print_change(baseline: dict[str, list[dict]], current: dict[str, list[dict]]) -> None:
     """Per log, how the median and the worst of the ATE (or MIT's stray returns) moved."""
     print("change, current - baseline: median / worst")
@@ -337,8 +357,8 @@ def main() -> None:
         finally:
             pool.shutdown()
     by_tree: dict[str, dict[str, list[dict]]] = {label: {} for label in trees}
-    for (label, (name, _, _, _)), result in zip(runs, results):
-        by_tree[label].setdefault(name, []).append(result)
+    for (label, (name, offset, _, dispatch)), result in zip(runs, results):
+        by_tree[label].setdefault(name, []).append({**result, "offset": offset, "dispatch": dispatch})
 
     print(environment())
     if args.overrides:
@@ -354,6 +374,8 @@ def main() -> None:
     for label, by_log in by_tree.items():
         print(f"\n{label}: commit {commits[label]}" if args.compare else f"commit {commits[label]}")
         print_table(by_log)
+        plain = label == "current" and not (args.overrides or args.jitter or args.odometry == "truth")
+        print_worst(by_log, args.data, rerunnable=plain)
     if args.compare:
         print()
         print_change(by_tree["baseline"], by_tree["current"])
