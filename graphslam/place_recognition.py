@@ -45,7 +45,10 @@ class PlaceRecognitionConfig(BaseModel):
     shortlist: int = Field(10, ge=1, description="keyframes compared in full after the ring-key comparison")
     candidates: int = Field(2, ge=1, description="best plausible places verified per recognition")
     max_distance: float = Field(0.5, gt=0, le=1, description="places farther than this descriptor distance are no match")
-    translation_window: float = Field(3.0, gt=0, description="correlative search around a recognised place [m]")
+    translation_window: float = Field(
+        6.0, gt=0, description="correlative search around a recognised place [m]: as wide as the loop closures' "
+        "largest window, since along a corridor the most alike place can be metres from the one revisited"
+    )
     heading_window: float = Field(0.2, gt=0, description="same, around the descriptor's heading [rad]")
 
 
