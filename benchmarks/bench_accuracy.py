@@ -257,6 +257,11 @@ def _stats(runs: list[dict], key: str) -> tuple[float, float] | None:
     return (statistics.median(values), max(values)) if values else None
 
 
+def score_key(runs: list[dict]) -> str:
+    """What a log's runs are judged by: the ATE, or MIT's stray returns where there is no ground truth."""
+    return "ate" if any(r.get("ate") is not None for r in runs) else "stray"
+
+
 def cell(runs: list[dict], key: str, fmt: str) -> str:
     s = _stats(runs, key)
     return "-" if s is None else f"{s[0]:{fmt}} / {s[1]:{fmt}}"
@@ -290,7 +295,7 @@ def print_worst(by_log: dict[str, list[dict]], data: Path, rerunnable: bool) -> 
     same trajectory, to trace it."""
     print("worst runs:")
     for name, runs in by_log.items():
-        key = "ate" if any(r.get("ate") is not None for r in runs) else "stray"
+        key = score_key(runs)
         scored = [r for r in runs if r.get(key) is not None]
         if not scored:
             continue
@@ -307,7 +312,7 @@ def print_change(baseline: dict[str, list[dict]], current: dict[str, list[dict]]
     """Per log, how the median and the worst of the ATE (or MIT's stray returns) moved."""
     print("change, current - baseline: median / worst")
     for name, runs in current.items():
-        key = "ate" if any(r.get("ate") is not None for r in runs) else "stray"
+        key = score_key(runs)
         before, after = _stats(baseline[name], key), _stats(runs, key)
         change = "-" if before is None or after is None else f"{after[0] - before[0]:+.3f} / {after[1] - before[1]:+.3f}"
         print(f"{name.split('.')[0]} {'ATE m' if key == 'ate' else 'stray'}: {change}")
