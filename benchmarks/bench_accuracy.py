@@ -121,7 +121,8 @@ wall = time.perf_counter() - started
 out = {"tree": graphslam.__file__, "simd": np.show_config(mode="dicts")["SIMD Extensions"]["found"],
        "wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-       "closures_accepted": slam.summary()["loop_closures"]["accepted"],
+       # the online closures and those the end-of-run pass added (a tree from before it has none)
+       "closures_accepted": sum(slam.summary()["loop_closures"].get(key, 0) for key in ("accepted", "added_by_final_pass")),
        "closures_rejected": slam.summary()["loop_closures"]["rejected"]}
 trajectory = slam.trajectory()
 estimate = Trajectory(np.array([s for s, _ in trajectory]), np.array([(p.x, p.y, p.theta) for _, p in trajectory]).reshape(-1, 3))

@@ -65,6 +65,10 @@ class LoopClosureConfig(BaseModel):
 
     enabled: bool = Field(True, description="look for loop closures at all")
     check_every: int = Field(2, ge=1, description="look for loop closures on every n-th keyframe")
+    final_pass: bool = Field(
+        True, description="offline end of run: look once more along the whole path, from the final estimate, for "
+        "the loops the online estimate had drifted too far to close"
+    )
     min_travel: float = Field(8.0, ge=0, description="a candidate must be at least this far back along the path [m]")
     overlap_radius: float = Field(2.5, gt=0, description="a place is revisited within this distance [m]")
     max_candidates: int = Field(2, ge=1, description="closest candidates verified per keyframe")
@@ -173,8 +177,11 @@ def window(reach: tuple[float, float], config: LoopClosureConfig) -> tuple[float
 class LoopCloser:
     """Finds past keyframes near the current one and verifies them (see the module's docstring)."""
 
-    def __init__(self, config: LoopClosureConfig) -> None:
+    def __init__(self, config: LoopClosureConfig, search: bool = True) -> None:
+        """``search``: False accepts only plain closures, those that agree with the estimate (no correlative
+        search, no place recognition): for a second look from an estimate that is already the best there is."""
         self.config = config
+        self._searching = search
         self._registrar = Registrar(config.registration)
         self._last_search = -(10**9)
         self._last_recognition = -(10**9)
@@ -228,10 +235,12 @@ class LoopCloser:
         old = int(np.searchsorted(travel[: k + 1], travel[k] - c.min_travel, side="right"))  # keyframes before are old
         reach = c.overlap_radius + t_window
         for cand in self.candidates(k, poses, travel, reach):
-            submap = self._submap(cand, keyframe_points[:old], poses)
             near = math.hypot(*(poses[cand, :2] - poses[k, :2])) <= c.overlap_radius
+            if not (near or self._searching):
+                continue  # only a search could verify it
+            submap = self._submap(cand, keyframe_points[:old], poses)
             found = self._plain(k, cand, points, submap, guess) if near else None
-            if found is None and k - self._last_search >= c.search_every:
+            if found is None and self._searching and k - self._last_search >= c.search_every:
                 self._last_search = k
                 t, h = t_window, h_window
                 if chain is not None:  # narrowed to what the chain between the two allows
@@ -240,7 +249,8 @@ class LoopCloser:
                     t, h = min(t, max(t_chain, t_lo)), min(h, max(h_chain, r_lo))
                 found = self._search(k, cand, points, submap, guess, guess, t, h)
             self._admit(found, closures)
-        if c.place_recognition.enabled and t_reach > c.translation_window[1] and k - self._last_recognition >= c.search_every:
+        recognising = self._searching and c.place_recognition.enabled
+        if recognising and t_reach > c.translation_window[1] and k - self._last_recognition >= c.search_every:
             self._last_recognition = k
             self._describe(k, keyframe_points, poses)
             far = c.overlap_radius + t_reach

@@ -7,8 +7,10 @@ search over the correction limits finds the start ICP needs. On a keyframe: add
 odometry and scan-matching factors (point-to-line information, calibrated against
 ground truth), look for loop closures within a window sized by the pose's iSAM2
 marginal (or, when the marginal outgrows any window, at the places that look like
-the current one), and update iSAM2 with only the new factors. The engine knows nothing
-about files or maps.
+the current one), and update iSAM2 with only the new factors. At the end of an offline
+run, every keyframe looks once more for loops that agree with the final estimate (a
+loop missed while the pose had drifted is near once later loops closed), then a batch
+optimisation. The engine knows nothing about files or maps.
 
 Invariants: keyframe ``k`` is GTSAM variable ``x_k``; every scan's pose is stored as
 (keyframe index, motion from that keyframe), so it follows the keyframe when the
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from common.types import Odometry, Pose2, Scan
 from graphslam.backend import BackendConfig, Constraint, PoseGraph
 from graphslam.correlative import correlative_search
-from graphslam.loop_closure import LoopCloser, LoopClosureConfig
+from graphslam.loop_closure import LoopCloser, LoopClosure, LoopClosureConfig
 from graphslam.odometry import OdometryBuffer
 from graphslam.registration import Alignment, PointMap, Registrar, RegistrationConfig
 
@@ -205,12 +208,42 @@ class GraphSlam:
             k, points, np.asarray(self._travel), kf_points, self._kf, covariance, self._graph.marginal_covariance,
             self._graph.chain(),
         )
+        self._add_loop_closures(closures)
+        return bool(closures)
+
+    def _add_loop_closures(self, closures: list[LoopClosure]) -> None:
         for c in closures:
             self._graph.add_loop_closure(
                 c.candidate, c.keyframe, self._kf_pose(c.candidate).between(c.alignment.pose), c.alignment.information
             )
             self.loop_closures.append((c.candidate, c.keyframe))
-        return bool(closures)
+
+    def _close_loops_again(self, progress: Callable[[int, int], None] | None) -> None:
+        """Every keyframe's loop closures looked for once more, in path order, from the estimate as it
+        stands after the whole log: the online pass looks only from the estimate of its time, and a loop
+        it missed because the pose had drifted too far is near once later loops have closed. Keyframes
+        that closed a loop online are left alone, and only plain closures, which agree with that estimate,
+        are taken (searching again made Acapulco's worst run worse and cost several times as much:
+        docs/accuracy.md)."""
+        lc = self.config.loop_closure
+        closer = LoopCloser(lc, search=False)
+        kf_points = [kf.points for kf in self.keyframes]
+        travel = np.asarray(self._travel)
+        closed = {j for _, j in self.loop_closures}
+        for k in range(0, len(self.keyframes), lc.check_every):
+            if progress is not None:
+                progress(k, len(self.keyframes))
+            if k in closed:
+                continue
+            found = closer.close(
+                k, kf_points[k], travel, kf_points, self._kf, self._graph.marginal_covariance(k),
+                self._graph.marginal_covariance, self._graph.chain(),
+            )
+            if found:
+                self._add_loop_closures(found)
+                self.counts["final_pass_closures"] += len(found)
+                self._graph.update(self.config.backend.loop_closure_iterations)
+                self._kf = self._graph.pose_array()
 
     def _update_local_map(self, keyframe: Keyframe, rebuild: bool) -> None:
         """Keyframes of the last ``local_map_travel`` metres at their current estimates; scans that
@@ -262,8 +295,13 @@ class GraphSlam:
         poses = self.keyframe_poses()
         return [(stamp, poses[k].compose(m)) for stamp, k, m in self._scans]
 
-    def finish(self) -> None:
-        """Offline end of run: final batch optimisation if configured."""
+    def finish(self, progress: Callable[[int, int], None] | None = None) -> None:
+        """Offline end of run: the loops closed once more along the whole path (``loop_closure.final_pass``),
+        then the batch optimisation (``backend.final_batch``). ``progress(keyframe, keyframes)`` is called
+        during the first."""
+        lc = self.config.loop_closure
+        if lc.enabled and lc.final_pass and self.keyframes:
+            self._close_loops_again(progress)
         if self.config.backend.final_batch and self.keyframes:
             self._graph.optimise_batch()
             self._kf = self._graph.pose_array()
@@ -295,6 +333,7 @@ class GraphSlam:
                 "unconfirmed": self._loops.unconfirmed,
                 "recognised": self._loops.recognised,
                 "implausible": self._loops.implausible,
+                "added_by_final_pass": self.counts["final_pass_closures"],
             },
             "odometry_samples_dropped": self._odometry.dropped,
         }

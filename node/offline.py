@@ -51,8 +51,13 @@ def map_log(log: str | Path, out_dir: str | Path, config: MapConfig, progress: b
                     f"{len(scans)} scans · {len(slam.keyframes)} keyframes · "
                     f"{len(slam.loop_closures)} loop closures · log t+{last_stamp - first_stamp:.0f} s"
                 )
-        status.show(f"{len(scans)} scans · final optimisation and map")
-        slam.finish()
+
+        def second_look(k: int, keyframes: int) -> None:
+            if k % 50 == 0:
+                status.show(f"{len(scans)} scans · loops looked for once more: keyframe {k} of {keyframes}")
+
+        slam.finish(second_look)  # then the final optimisation
+        status.show(f"{len(scans)} scans · map")
         trajectory = slam.trajectory()
         grid_map = rasterise([p for _, p in trajectory], scans, config.grid) if scans else None
     wall = time.perf_counter() - started

@@ -109,3 +109,33 @@ def test_the_same_log_gives_the_same_trajectory_bit_for_bit():
     odom = drifting_odometry(truth, np.random.default_rng(3), bias=0.05, noise=0.02)
     first, again = (run(stream(truth, odom), initial_pose=truth[0]).trajectory() for _ in range(2))
     assert [(s, p.x, p.y, p.theta) for s, p in first] == [(s, p.x, p.y, p.theta) for s, p in again]
+
+
+def test_the_end_of_run_pass_closes_the_loop_the_drifted_estimate_missed():
+    """The lidar is out for the last third of the first round: the pose comes back to the start on biased
+    wheels alone, too far off for the first keyframes after it to close a loop. Once later keyframes have
+    closed it, the second look at the end finds those loops too, and every one it adds is right."""
+    lap = loop_path(steps=120)
+    truth = lap[:-1] + lap[:60]
+    odom = drifting_odometry(truth, np.random.default_rng(1), bias=0.1, noise=0.02)
+    blind = range(70, 112)  # scan indices without a usable return
+    items = [i for i in stream(truth, odom) if not (isinstance(i, Scan) and round((i.stamp - 100.0) / 0.2) in blind)]
+    runs = {}
+    for final_pass in (False, True):
+        config = SlamConfig()
+        config.loop_closure.final_pass = final_pass
+        runs[final_pass] = run(items, config, initial_pose=truth[0])
+    online, both = (runs[f].constraints for f in (False, True))
+    added = both[len(online):]
+    assert [(c.kind, c.i, c.j) for c in both[: len(online)]] == [(c.kind, c.i, c.j) for c in online]
+    assert added and all(c.kind == "loop_closure" for c in added)
+    assert runs[True].summary()["loop_closures"]["added_by_final_pass"] == len(added)
+    slam = runs[True]
+    online_closed = {c.j for c in online if c.kind == "loop_closure"}
+    back = [k for k, kf in enumerate(slam.keyframes) if kf.stamp > 100.0 + 0.2 * blind[-1]][:4]  # the first back
+    assert not online_closed & set(back)
+    assert {c.j for c in added} & set(back)
+    at = [truth[round((kf.stamp - 100.0) / 0.2)] for kf in slam.keyframes]
+    for c in added:
+        e = at[c.i].between(at[c.j]).between(c.motion)
+        assert math.hypot(e.x, e.y) < 0.02 and abs(e.theta) < math.radians(0.5)

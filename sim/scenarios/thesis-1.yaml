@@ -66,6 +66,8 @@ slam:                      # ICP input thinned and loop closures sampled for spe
   loop_closure:
     max_candidates: 1        # one past place verified per check (default 2): in these arenas every place is
                              # revisited every few metres, so a check nearly always closes (docs/speed.md)
+    final_pass: false        # no second look for loops at the end (default on): the maps the protocol exchanges
+                             # are made while the run goes, and every place here is closed within metres anyway
 grid:
   resolution: 0.05         # Gmapping's default cell size
   max_usable_range: 0.4    # Gmapping maxUrange = 0.4 m (ch. 2.2.1)
