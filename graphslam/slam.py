@@ -8,9 +8,9 @@ odometry and scan-matching factors (point-to-line information, calibrated agains
 ground truth), look for loop closures within a window sized by the pose's iSAM2
 marginal (or, when the marginal outgrows any window, at the places that look like
 the current one), and update iSAM2 with only the new factors. At the end of an offline
-run, every keyframe looks once more for loops that agree with the final estimate (a
-loop missed while the pose had drifted is near once later loops closed), then a batch
-optimisation. The engine knows nothing about files or maps.
+run, every keyframe that closed no loop online looks once more for loops that agree
+with the final estimate (a loop missed while the pose had drifted is near once later
+loops closed), then a batch optimisation. The engine knows nothing about files or maps.
 
 Invariants: keyframe ``k`` is GTSAM variable ``x_k``; every scan's pose is stored as
 (keyframe index, motion from that keyframe), so it follows the keyframe when the
