@@ -14,8 +14,8 @@ engine moves by centimetres when any of them moves by 1 %.
 Per run: ATE RMSE after SE(2) alignment, the relative error per step (Kümmerle
 et al. 2009), χ² per degree of freedom of the scan-match factors and of the loop
 closures against the ground truth (≈ 1 when their information is calibrated; the
-median of a calibrated χ²(3)/3 is 0.79), loop closures accepted, rejected and wrong (more than 0.3 m or 3° off the ground truth), wall time and
-real-time factor. ``mit-csail.clf`` has no ground truth here: its figure is the
+median of a calibrated χ²(3)/3 is 0.79), loop closures accepted, rejected and wrong (more than 0.3 m or 3° off the ground truth), wall time,
+real-time factor and the odometry's heading drift per metre the engine learnt (median). ``mit-csail.clf`` has no ground truth here: its figure is the
 share of returns more than one cell from any wall of their own map (≤ 10 m),
 ≈ 0 for a consistent map.
 
@@ -123,7 +123,9 @@ out = {"tree": graphslam.__file__, "simd": np.show_config(mode="dicts")["SIMD Ex
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
        # the online closures and those the end-of-run pass added (a tree from before it has none)
        "closures_accepted": sum(slam.summary()["loop_closures"].get(key, 0) for key in ("accepted", "added_by_final_pass")),
-       "closures_rejected": slam.summary()["loop_closures"]["rejected"]}
+       "closures_rejected": slam.summary()["loop_closures"]["rejected"],
+       # the odometry's heading drift the engine learnt (a tree from before it has none)
+       "drift_deg_per_m": slam.summary().get("odometry_calibration", {}).get("heading_drift_deg_per_m")}
 trajectory = slam.trajectory()
 estimate = Trajectory(np.array([s for s, _ in trajectory]), np.array([(p.x, p.y, p.theta) for _, p in trajectory]).reshape(-1, 3))
 if gt_path != "-" and crash is None:
@@ -269,11 +271,12 @@ def cell(runs: list[dict], key: str, fmt: str) -> str:
 
 
 def print_table(by_log: dict[str, list[dict]]) -> None:
-    header = ("log", "ATE m", "RPE m", "RPE deg", "chi2/dof mean", "closures chi2/dof", "closures acc", "rej", "wrong", "wall s", "x real time", "stray")
+    header = ("log", "ATE m", "RPE m", "RPE deg", "chi2/dof mean", "closures chi2/dof", "closures acc", "rej", "wrong", "wall s", "x real time", "drift deg/m", "stray")
     print(" | ".join(header))
     for name, runs in by_log.items():
         crashes = [r["crash"] for r in runs if r.get("crash")]
         rtf = [r["duration_s"] / r["wall_s"] for r in runs if r.get("wall_s")]
+        drift = [r["drift_deg_per_m"] for r in runs if r.get("drift_deg_per_m") is not None]
         row = [
             name.split(".")[0],
             cell(runs, "ate", ".3f"),
@@ -286,6 +289,7 @@ def print_table(by_log: dict[str, list[dict]]) -> None:
             cell(runs, "closures_wrong", ".0f"),
             cell(runs, "wall_s", ".1f"),
             f"{statistics.median(rtf):.1f}" if rtf else "-",
+            f"{statistics.median(drift):+.3f}" if drift else "-",  # the median only: a drift has no "worst"
             cell(runs, "stray", ".3f"),
         ]
         print(" | ".join(row) + (f"   CRASHED {len(crashes)}x: {crashes[0]}" if crashes else ""), flush=True)

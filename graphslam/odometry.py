@@ -24,19 +24,21 @@ class OdometryBuffer:
     def __len__(self) -> int:
         return len(self._stamps)
 
-    def add(self, odom: Odometry) -> None:
+    def add(self, odom: Odometry) -> bool:
+        """Keep ``odom``; False (and counted) when it is dropped."""
         p = odom.pose
         if not all(map(math.isfinite, (odom.stamp, p.x, p.y, p.theta))):
             self.dropped += 1
-            return
+            return False
         if self._stamps and odom.stamp < self._stamps[-1]:
             self.dropped += 1
-            return
+            return False
         self._stamps.append(odom.stamp)
         self._poses.append(p)
         if len(self._stamps) > self._max:
             drop = len(self._stamps) - self._max // 2
             del self._stamps[:drop], self._poses[:drop]
+        return True
 
     def pose_at(self, stamp: float) -> Pose2 | None:
         if not self._stamps:

@@ -1,7 +1,8 @@
 """The online graph-SLAM engine: scans and odometry in, optimised poses out.
 
-Per scan: predict from wheel odometry (or a constant-velocity guess when there is
-none) and register against a local map of recent keyframes with KISS-ICP. When
+Per scan: predict from wheel odometry, its heading drift per metre removed (learnt
+from the scan matches, see ``odometry_calibration``), or from a constant-velocity guess
+when there is none, and register against a local map of recent keyframes with KISS-ICP. When
 that fails (a fast turn, odometry jittering by tens of degrees) a correlative
 search over the correction limits finds the start ICP needs. On a keyframe: add
 odometry and scan-matching factors (point-to-line information, calibrated against
@@ -29,10 +30,11 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from common.types import Odometry, Pose2, Scan
-from graphslam.backend import BackendConfig, Constraint, PoseGraph
+from graphslam.backend import BackendConfig, Constraint, PoseGraph, odometry_sigmas
 from graphslam.correlative import correlative_search
 from graphslam.loop_closure import LoopCloser, LoopClosure, LoopClosureConfig
 from graphslam.odometry import OdometryBuffer
+from graphslam.odometry_calibration import HeadingDrift, OdometryCalibrationConfig
 from graphslam.registration import Alignment, PointMap, Registrar, RegistrationConfig
 
 
@@ -62,6 +64,7 @@ class SlamConfig(BaseModel):
     frontend: FrontendConfig = Field(default_factory=FrontendConfig)
     backend: BackendConfig = Field(default_factory=BackendConfig)
     loop_closure: LoopClosureConfig = Field(default_factory=LoopClosureConfig)
+    odometry_calibration: OdometryCalibrationConfig = Field(default_factory=OdometryCalibrationConfig)
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,7 +73,8 @@ class Keyframe:
     stamp: float
     scan: Scan
     points: np.ndarray  # N×2 registration points in the robot frame
-    odometry: Pose2 | None  # wheel-odometry pose at the stamp, if any
+    odometry: Pose2 | None  # wheel-odometry pose at the stamp, its heading drift removed, if any
+    raw_odometry: Pose2 | None  # the same as logged
     in_local_map: bool = True  # False: its registration failed, its pose is odometry's guess
 
 
@@ -83,7 +87,9 @@ class GraphSlam:
         self._local_map = PointMap(fc.registration, radius=max(fc.max_range, fc.local_map_travel) * 2)
         self._graph = PoseGraph(self.config.backend)
         self._loops = LoopCloser(self.config.loop_closure)
-        self._odometry = OdometryBuffer()
+        self._raw_odometry = OdometryBuffer()  # as logged
+        self._odometry = OdometryBuffer()  # the same samples, the heading drift removed as estimated at the time
+        self._drift = HeadingDrift(self.config.odometry_calibration)
         self.keyframes: list[Keyframe] = []
         self._kf = np.zeros((0, 3))  # keyframe estimates (x, y, theta), refreshed after each update
         self._travel: list[float] = []  # path length at each keyframe
@@ -99,7 +105,8 @@ class GraphSlam:
 
     # --- input --------------------------------------------------------------
     def add_odometry(self, odom: Odometry) -> None:
-        self._odometry.add(odom)
+        if self._raw_odometry.add(odom):
+            self._odometry.add(Odometry(odom.stamp, self._drift.apply(odom.pose)))
 
     def add_scan(self, scan: Scan) -> Pose2 | None:
         """Process one scan; returns the pose estimate at its stamp, or None if the scan was dropped."""
@@ -174,15 +181,23 @@ class GraphSlam:
         # a keyframe whose registration failed stays out of the local map, unless failures persist
         # (then the map no longer covers the robot and must grow from the odometry pose)
         in_map = information is not None or k == 0 or self._failures >= self.config.frontend.reseed_after
-        kf = Keyframe(k, scan.stamp, scan, points, odom, in_local_map=in_map)
+        raw = self._raw_odometry.pose_at(scan.stamp)
+        kf = Keyframe(k, scan.stamp, scan, points, odom, raw, in_local_map=in_map)
         graph = self._graph
         graph.add_pose(k, pose, prior=(k == 0))
         if k > 0:
             prev = self.keyframes[-1]
-            if odom is not None and prev.odometry is not None:
+            wheels = odom is not None and prev.odometry is not None
+            if wheels:
                 graph.add_odometry(k - 1, k, prev.odometry.between(odom))
             matched = information is not None and graph.add_scan_match(k - 1, k, motion, information)
-            if not matched and (odom is None or prev.odometry is None):
+            if matched and wheels:  # the match measures the heading the wheels missed
+                increment = prev.raw_odometry.between(raw)
+                sigma = math.hypot(
+                    odometry_sigmas(self.config.backend, increment)[2], math.sqrt(max(float(np.linalg.pinv(information)[2, 2]), 0.0))
+                )
+                self._drift.observe(increment, motion, sigma)
+            if not matched and not wheels:
                 # neither odometry nor a match: keep the graph connected with a weak guess
                 graph.add_odometry(k - 1, k, motion)
                 self.counts["unconstrained_keyframes"] += 1
@@ -335,5 +350,6 @@ class GraphSlam:
                 "implausible": self._loops.implausible,
                 "added_by_final_pass": self.counts["final_pass_closures"],
             },
-            "odometry_samples_dropped": self._odometry.dropped,
+            "odometry_samples_dropped": self._raw_odometry.dropped,
+            "odometry_calibration": self._drift.summary(),
         }

@@ -30,7 +30,7 @@ def need(name: str) -> Path:
 
 
 def test_intel_semisynth_ate_within_six_centimetres(tmp_path):
-    """0.054 m median of perturbed runs (benchmarks/bench_accuracy.py); the reference itself is ~2 cm per step off."""
+    """0.057 m median of perturbed runs (benchmarks/bench_accuracy.py); the reference itself is ~2 cm per step off."""
     log = need("intel-semisynth.clf")
     summary = map_log(log, tmp_path, MapConfig(), progress=False)
     ate = absolute_trajectory_error(read_tum(DATA / "intel-semisynth.gt.tum"), read_tum(tmp_path / "trajectory.tum"))
@@ -59,6 +59,8 @@ def test_freiburg_campus_big_loops_are_closed_by_place_recognition(tmp_path):
     assert ate.pairs == 2008
     assert ate.rmse <= 1.0
     assert summary["slam"]["loop_closures"]["recognised"] >= 2  # at least one confirmed pair
+    # the log's wheels turn +0.235° per metre more than its ground truth (a fit of their increments)
+    assert -0.30 < summary["slam"]["odometry_calibration"]["heading_drift_deg_per_m"] < -0.15
 
 
 def test_mit_csail_map_is_far_more_consistent_than_raw_odometry(tmp_path):

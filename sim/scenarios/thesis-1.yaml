@@ -68,6 +68,9 @@ slam:                      # ICP input thinned and loop closures sampled for spe
                              # revisited every few metres, so a check nearly always closes (docs/speed.md)
     final_pass: false        # no second look for loops at the end (default on): the maps the protocol exchanges
                              # are made while the run goes, and every place here is closed within metres anyway
+  odometry_calibration:
+    enabled: false           # no heading-drift estimate (default on): the simulated wheels have noise but no
+                             # systematic drift (robot.odometry), so there is nothing to learn but noise
 grid:
   resolution: 0.05         # Gmapping's default cell size
   max_usable_range: 0.4    # Gmapping maxUrange = 0.4 m (ch. 2.2.1)

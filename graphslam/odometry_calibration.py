@@ -1,0 +1,107 @@
+"""Online calibration of the wheel odometry's heading drift per metre driven.
+
+Wheels of slightly different diameters make a differential drive turn by a steady
+amount per metre driven (Borenstein and Feng's systematic error E_d; Kümmerle et al.
+2011 estimate such odometry parameters with the map). Random noise averages out
+between loop closures, a drift does not: 0.2° per metre is 10° over a 50 m stretch
+without a loop. Wherever the scans pin the heading, the scan match between two
+keyframes measures the heading the wheels missed, so those differences give a
+weighted least-squares estimate of the drift, which then corrects every later
+odometry sample, above all where scan matching is weak or fails.
+
+Model, per odometry increment with chord length ``d`` and rotation ``θ``: the true
+rotation is ``θ + drift · d``. It is fitted on the increments between keyframes and
+applied to each odometry sample as it arrives (``apply``). The estimate starts from a
+zero-mean Gaussian prior, so it moves only once the evidence outweighs it (after some
+25–50 m of path at the default noise models), and a difference beyond ``gate``
+standard deviations of the current prediction (a wrong match, a slipping wheel) is
+left out and counted.
+A drift per radian turned (a wrong wheel base) is not estimated: on MIT's real
+odometry it made the map less consistent (docs/accuracy.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from common.types import Pose2
+
+
+class OdometryCalibrationConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(True, description="estimate the odometry's heading drift per metre and remove it")
+    prior_sigma: float = Field(0.01, gt=0, description="prior standard deviation of the heading drift [rad/m]")
+    gate: float = Field(3.0, gt=0, description="a match differing from the corrected odometry by more than this "
+                        "many standard deviations is left out of the estimate")
+
+
+class HeadingDrift:
+    """Weighted least squares of the drift over (odometry increment, scan-matched increment) pairs.
+
+    Invariant: ``drift`` is the posterior mean given the prior and every pair taken so far.
+    """
+
+    def __init__(self, config: OdometryCalibrationConfig) -> None:
+        self.config = config
+        self._information = config.prior_sigma**-2
+        self._weighted_sum = 0.0
+        self._last: tuple[Pose2, Pose2] | None = None  # the last raw odometry pose and its corrected one
+        self.samples = 0
+        self.gated = 0
+
+    @property
+    def drift(self) -> float:
+        """The current estimate [rad/m]: add ``drift · d`` to an increment's rotation."""
+        return self._weighted_sum / self._information
+
+    @property
+    def sigma(self) -> float:
+        """Standard deviation of ``drift`` [rad/m]."""
+        return self._information**-0.5
+
+    def correct(self, increment: Pose2) -> Pose2:
+        """``increment`` with the estimated drift removed (unchanged when disabled)."""
+        if not self.config.enabled:
+            return increment
+        d = math.hypot(increment.x, increment.y)
+        return Pose2(increment.x, increment.y, increment.theta + self.drift * d)
+
+    def apply(self, pose: Pose2) -> Pose2:
+        """The next raw odometry pose as the corrected stream has it: the step from the previous raw pose,
+        corrected, composed onto the previous corrected pose. Correcting every odometry sample, not the
+        increment between two keyframes, keeps a long increment right: along a curved path the drift
+        accrues per metre of path, not of chord, and it turns the translation too."""
+        if not self.config.enabled:
+            return pose
+        corrected = pose if self._last is None else self._last[1].compose(self.correct(self._last[0].between(pose)))
+        self._last = (pose, corrected)
+        return corrected
+
+    def observe(self, increment: Pose2, matched: Pose2, sigma: float) -> None:
+        """Take one raw odometry ``increment`` against the scan-matched one between the same keyframes;
+        ``sigma`` [rad] is the standard deviation of their heading difference (odometry's and the match's)."""
+        if not self.config.enabled or not (math.isfinite(sigma) and sigma > 0):
+            return
+        d = math.hypot(increment.x, increment.y)
+        difference = math.remainder(matched.theta - increment.theta, math.tau)
+        if not math.isfinite(difference):
+            return
+        if abs(difference - self.drift * d) > self.config.gate * math.hypot(sigma, self.sigma * d):
+            self.gated += 1
+            return
+        weight = sigma**-2
+        self._information += weight * d * d
+        self._weighted_sum += weight * d * difference
+        self.samples += 1
+
+    def summary(self) -> dict:
+        return {
+            "enabled": self.config.enabled,
+            "heading_drift_deg_per_m": round(math.degrees(self.drift), 5),
+            "heading_drift_sigma_deg_per_m": round(math.degrees(self.sigma), 5),
+            "pairs_used": self.samples,
+            "pairs_gated": self.gated,
+        }
