@@ -52,7 +52,8 @@ class DeadReckoning:
         pose = self.initial_pose.compose(self._origin.between(odom))
         self._trajectory.append((scan.stamp, pose))
         if self._is_keyframe(pose):
-            self.keyframes.append(Keyframe(len(self.keyframes), scan.stamp, scan, _NO_POINTS, odom))
+            # the raw wheels, uncorrected: this is the baseline without SLAM
+            self.keyframes.append(Keyframe(len(self.keyframes), scan.stamp, scan, _NO_POINTS, odom, raw_odometry=odom))
             self._kf_poses.append(pose)
         return pose
 
