@@ -36,6 +36,8 @@ class OdometryCalibrationConfig(BaseModel):
     prior_sigma: float = Field(0.01, gt=0, description="prior standard deviation of the heading drift [rad/m]")
     gate: float = Field(3.0, gt=0, description="a match differing from the corrected odometry by more than this "
                         "many standard deviations is left out of the estimate")
+    max_step: float = Field(5.0, gt=0, description="an odometry step longer than this between two samples is a jump "
+                            "(a reset, a glitch), not driving: it is passed on uncorrected and counted [m]")
 
 
 class HeadingDrift:
@@ -51,6 +53,7 @@ class HeadingDrift:
         self._last: tuple[Pose2, Pose2] | None = None  # the last raw odometry pose and its corrected one
         self.samples = 0
         self.gated = 0
+        self.jumps = 0
 
     @property
     def drift(self) -> float:
@@ -76,7 +79,13 @@ class HeadingDrift:
         accrues per metre of path, not of chord, and it turns the translation too."""
         if not self.config.enabled:
             return pose
-        corrected = pose if self._last is None else self._last[1].compose(self.correct(self._last[0].between(pose)))
+        if self._last is None:
+            corrected = pose
+        else:
+            step = self._last[0].between(pose)
+            jump = math.hypot(step.x, step.y) > self.config.max_step
+            self.jumps += jump
+            corrected = self._last[1].compose(step if jump else self.correct(step))
         self._last = (pose, corrected)
         return corrected
 
@@ -104,4 +113,5 @@ class HeadingDrift:
             "heading_drift_sigma_deg_per_m": round(math.degrees(self.sigma), 5),
             "pairs_used": self.samples,
             "pairs_gated": self.gated,
+            "jumps_left_uncorrected": self.jumps,
         }

@@ -45,6 +45,19 @@ def test_the_prior_holds_the_estimate_at_zero_until_the_evidence_outweighs_it():
     assert 0.0 < estimate.drift < 0.001  # five short increments say little against the prior
 
 
+def test_an_odometry_jump_and_back_costs_the_corrected_stream_nothing():
+    """A glitch of 1 km and back would otherwise leave the drift of 2 km of "driving" in every later pose."""
+    estimate = HeadingDrift(OdometryCalibrationConfig())
+    for increment, matched in pairs(0.004, 500, np.random.default_rng(7), noise=0.0):
+        estimate.observe(increment, matched, sigma=0.01)
+    raw = [Pose2(0.0, 0.0, 0.0), Pose2(1.0, 0.0, 0.0), Pose2(1000.0, 0.0, 0.0), Pose2(1.0, 0.0, 0.0), Pose2(2.0, 0.0, 0.0)]
+    corrected = [estimate.apply(p) for p in raw]
+    assert estimate.jumps == 2
+    turned = [c.theta - r.theta for c, r in zip(corrected, raw)]
+    assert turned[1] == turned[3] and abs(turned[1] - estimate.drift) < 1e-12  # only the metres driven count
+    assert abs(turned[4] - 2 * estimate.drift) < 1e-12
+
+
 def test_disabled_it_changes_nothing():
     estimate = HeadingDrift(OdometryCalibrationConfig(enabled=False))
     for increment, matched in pairs(0.01, 50, np.random.default_rng(6)):
