@@ -118,14 +118,15 @@ try:
 except Exception as exc:  # a crash is a result here, reported as such
     crash = f"{type(exc).__name__}: " + (str(exc).strip().splitlines() or [""])[0]
 wall = time.perf_counter() - started
+summary = slam.summary()
 out = {"tree": graphslam.__file__, "simd": np.show_config(mode="dicts")["SIMD Extensions"]["found"],
        "wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
        # the online closures and those the end-of-run pass added (a tree from before it has none)
-       "closures_accepted": sum(slam.summary()["loop_closures"].get(key, 0) for key in ("accepted", "added_by_final_pass")),
-       "closures_rejected": slam.summary()["loop_closures"]["rejected"],
+       "closures_accepted": sum(summary["loop_closures"].get(key, 0) for key in ("accepted", "added_by_final_pass")),
+       "closures_rejected": summary["loop_closures"]["rejected"],
        # the odometry's heading drift the engine learnt (a tree from before it has none)
-       "drift_deg_per_m": slam.summary().get("odometry_calibration", {}).get("heading_drift_deg_per_m")}
+       "drift_deg_per_m": summary.get("odometry_calibration", {}).get("heading_drift_deg_per_m")}
 trajectory = slam.trajectory()
 estimate = Trajectory(np.array([s for s, _ in trajectory]), np.array([(p.x, p.y, p.theta) for _, p in trajectory]).reshape(-1, 3))
 if gt_path != "-" and crash is None:

@@ -193,10 +193,9 @@ class GraphSlam:
             matched = information is not None and graph.add_scan_match(k - 1, k, motion, information)
             if matched and wheels:  # the match measures the heading the wheels missed
                 increment = prev.raw_odometry.between(raw)
-                sigma = math.hypot(
-                    odometry_sigmas(self.config.backend, increment)[2], math.sqrt(max(float(np.linalg.pinv(information)[2, 2]), 0.0))
-                )
-                self._drift.observe(increment, motion, sigma)
+                wheel_sigma = odometry_sigmas(self.config.backend, increment)[2]
+                match_sigma = math.sqrt(max(float(np.linalg.pinv(information)[2, 2]), 0.0))
+                self._drift.observe(increment, motion, math.hypot(wheel_sigma, match_sigma))
             if not matched and not wheels:
                 # neither odometry nor a match: keep the graph connected with a weak guess
                 graph.add_odometry(k - 1, k, motion)
