@@ -267,6 +267,11 @@ class PoseGraph:
     def poses(self) -> list[Pose2]:
         return [Pose2(*row) for row in self.pose_array().tolist()]
 
+    def factor_graph(self) -> gtsam.NonlinearFactorGraph:
+        """Every factor as iSAM2 has it (loop closures behind their kernel), to evaluate or optimise other poses."""
+        self.update()
+        return _graph(self._factors)
+
 
 def _fused(links: list[Constraint]) -> tuple[gtsam.Pose2, np.ndarray]:
     """The parallel between-factors of one link combined: their information-weighted mean motion (one

@@ -25,6 +25,7 @@ import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -36,6 +37,9 @@ from graphslam.loop_closure import LoopCloser, LoopClosure, LoopClosureConfig
 from graphslam.odometry import OdometryBuffer
 from graphslam.odometry_calibration import HeadingDrift, OdometryCalibrationConfig
 from graphslam.registration import Alignment, PointMap, Registrar, RegistrationConfig
+
+if TYPE_CHECKING:
+    import gtsam
 
 
 class FrontendConfig(BaseModel):
@@ -324,6 +328,11 @@ class GraphSlam:
     def constraints(self) -> list[Constraint]:
         """Every between-factor of the graph as measured, in the order they were added."""
         return self._graph.constraints
+
+    def factor_graph(self) -> gtsam.NonlinearFactorGraph:
+        """Every factor of the pose graph, keyframe k's pose under ``graphslam.backend.X(k)``: to evaluate or
+        optimise other poses against the same measurements (``benchmarks/bench_optimum.py``)."""
+        return self._graph.factor_graph()
 
     @property
     def factor_counts(self) -> dict[str, int]:

@@ -1,9 +1,11 @@
 import math
 
+import gtsam
 import numpy as np
 import pytest
 
 from common.types import Odometry, Pose2, Scan
+from graphslam.backend import X
 from graphslam.slam import GraphSlam, SlamConfig
 from tests.synthetic import drifting_odometry, loop_path, scan_at, stream
 
@@ -140,3 +142,23 @@ def test_the_end_of_run_pass_closes_the_loop_the_drifted_estimate_missed():
     for c in added:
         e = at[c.i].between(at[c.j]).between(c.motion)
         assert math.hypot(e.x, e.y) < 0.02 and abs(e.theta) < math.radians(0.5)
+
+
+def test_the_factor_graph_is_the_one_the_estimate_minimises():
+    """``factor_graph()`` hands out every factor the engine optimised: started from poses 10 cm and 1° off,
+    Levenberg-Marquardt on it returns to the finished estimate, and the estimate costs less than those poses."""
+    truth = loop_path(steps=120)
+    odom = drifting_odometry(truth, np.random.default_rng(1), bias=0.05, noise=0.02)
+    slam = run(stream(truth, odom), initial_pose=truth[0])
+    graph = slam.factor_graph()
+    assert graph.size() == sum(slam.factor_counts[k] for k in ("prior", "odometry", "scan_match", "loop_closure"))
+    rng = np.random.default_rng(0)
+    estimate, shaken = gtsam.Values(), gtsam.Values()
+    for k, p in enumerate(slam.keyframe_poses()):
+        dx, dy, dt = rng.normal(0.0, (0.1, 0.1, math.radians(1.0)))
+        estimate.insert(X(k), gtsam.Pose2(p.x, p.y, p.theta))
+        shaken.insert(X(k), gtsam.Pose2(p.x + dx, p.y + dy, p.theta + dt))
+    assert graph.error(estimate) < graph.error(shaken)
+    relaxed = gtsam.LevenbergMarquardtOptimizer(graph, shaken, gtsam.LevenbergMarquardtParams()).optimize()
+    moved = gtsam.utilities.extractPose2(relaxed)[:, :2] - gtsam.utilities.extractPose2(estimate)[:, :2]
+    assert np.max(np.hypot(*moved.T)) < 1e-3

@@ -1,0 +1,109 @@
+"""Is the estimate the optimum of its own graph, and how much worse does the reference fit it?
+
+    python benchmarks/bench_optimum.py [--data ../shared/data] [--logs NAME ...]
+
+Maps each of bench_accuracy's logs that has ground truth once (default settings, the
+known initial pose), then evaluates the finished pose graph twice: at the engine's
+keyframe estimates and at the reference's poses (interpolated at the keyframe stamps,
+moved into the estimate's frame on keyframe 0, where the prior holds it). Per kind of
+factor it prints χ² per degree of freedom (plain Gaussian, no robust kernel) at both,
+then the graph's total cost (0.5 χ², loop closures behind their kernel) at both, and
+what Levenberg-Marquardt reaches when started from the reference: its cost and its
+largest distance from the estimate.
+
+Reading it: if LM from the reference ends where the engine ended, the estimate is
+the graph's optimum, and no back-end change (kernels, GNC, more iterations) can bring
+it nearer the reference; only factors that agree better with the reference can
+(docs/accuracy.md, "What bounds the estimate").
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import gtsam
+import numpy as np
+
+from common.types import Odometry, Pose2
+from graphslam.backend import X
+from graphslam.readers import open_log
+from graphslam.slam import GraphSlam
+from graphslam.trajectory import read_tum
+from node.config import MapConfig
+
+from bench_accuracy import LOGS, ground_truth
+
+KINDS = ("odometry", "scan_match", "loop_closure")
+
+
+def reference_at(gt_path: Path, stamps: list[float]) -> list[Pose2]:
+    """The reference interpolated at ``stamps`` (the nearest end outside it)."""
+    gt = read_tum(gt_path)
+    out = []
+    for t in stamps:
+        i = min(max(int(np.searchsorted(gt.stamps, t)), 1), len(gt.stamps) - 1)
+        t0, t1 = float(gt.stamps[i - 1]), float(gt.stamps[i])
+        f = min(max((t - t0) / (t1 - t0), 0.0), 1.0) if t1 > t0 else 1.0
+        out.append(Pose2(*gt.poses[i - 1]).interpolate(Pose2(*gt.poses[i]), f))
+    return out
+
+
+def values_of(poses: list[Pose2]) -> gtsam.Values:
+    values = gtsam.Values()
+    for k, p in enumerate(poses):
+        values.insert(X(k), gtsam.Pose2(p.x, p.y, p.theta))
+    return values
+
+
+def chi2_per_dof(slam: GraphSlam, poses: list[Pose2]) -> dict[str, float]:
+    """Mean χ²/dof of each kind of between-factor with the keyframes at ``poses``."""
+    sums = {kind: [] for kind in KINDS}
+    for c in slam.constraints:
+        measured = gtsam.Pose2(c.motion.x, c.motion.y, c.motion.theta)
+        a, b = poses[c.i], poses[c.j]
+        actual = gtsam.Pose2(a.x, a.y, a.theta).between(gtsam.Pose2(b.x, b.y, b.theta))
+        e = gtsam.Pose2.Logmap(measured.between(actual))
+        sums[c.kind].append(float(e @ c.information @ e) / 3.0)
+    return {kind: float(np.mean(v)) if v else float("nan") for kind, v in sums.items()}
+
+
+def measure(log: Path, gt_path: Path) -> None:
+    slam = GraphSlam(MapConfig().slam, Pose2(0.0, 0.0, 0.0))
+    for item in open_log(log):
+        if isinstance(item, Odometry):
+            slam.add_odometry(item)
+        else:
+            slam.add_scan(item)
+    slam.finish()
+    estimate = slam.keyframe_poses()
+    reference = reference_at(gt_path, [kf.stamp for kf in slam.keyframes])
+    onto = estimate[0].compose(reference[0].inverse())
+    reference = [onto.compose(p) for p in reference]
+    graph = slam.factor_graph()
+    at_estimate, at_reference = chi2_per_dof(slam, estimate), chi2_per_dof(slam, reference)
+    relaxed = gtsam.LevenbergMarquardtOptimizer(graph, values_of(reference), gtsam.LevenbergMarquardtParams()).optimize()
+    moved = gtsam.utilities.extractPose2(relaxed)[:, :2] - np.array([(p.x, p.y) for p in estimate])
+    print(f"{log.name}: {len(estimate)} keyframes")
+    for kind in KINDS:
+        print(f"  chi2/dof {kind:13s} at the estimate {at_estimate[kind]:7.3f}   at the reference {at_reference[kind]:7.3f}")
+    print(f"  graph cost at the estimate {graph.error(values_of(estimate)):9.1f}   at the reference {graph.error(values_of(reference)):9.1f}")
+    print(f"  LM from the reference: cost {graph.error(relaxed):9.1f}, "
+          f"largest distance from the estimate {float(np.max(np.hypot(*moved.T))):.4f} m")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "data")
+    parser.add_argument("--logs", nargs="*", default=list(LOGS), help="file names under --data (those without ground truth are skipped)")
+    args = parser.parse_args()
+    for name in args.logs:
+        log, gt = args.data / name, ground_truth(args.data / name)
+        if not log.exists() or not gt.exists():
+            print(f"{name}: skipped ({log if not log.exists() else gt} not found)")
+            continue
+        measure(log, gt)
+
+
+if __name__ == "__main__":
+    main()
