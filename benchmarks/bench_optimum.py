@@ -26,7 +26,8 @@ import gtsam
 import numpy as np
 
 from common.types import Odometry, Pose2
-from graphslam.backend import X
+from graphslam.backend import X, to_gtsam
+from graphslam.odometry import OdometryBuffer
 from graphslam.readers import open_log
 from graphslam.slam import GraphSlam
 from graphslam.trajectory import read_tum
@@ -39,20 +40,17 @@ KINDS = ("odometry", "scan_match", "loop_closure")
 
 def reference_at(gt_path: Path, stamps: list[float]) -> list[Pose2]:
     """The reference interpolated at ``stamps`` (the nearest end outside it)."""
-    gt = read_tum(gt_path)
-    out = []
-    for t in stamps:
-        i = min(max(int(np.searchsorted(gt.stamps, t)), 1), len(gt.stamps) - 1)
-        t0, t1 = float(gt.stamps[i - 1]), float(gt.stamps[i])
-        f = min(max((t - t0) / (t1 - t0), 0.0), 1.0) if t1 > t0 else 1.0
-        out.append(Pose2(*gt.poses[i - 1]).interpolate(Pose2(*gt.poses[i]), f))
-    return out
+    reference = read_tum(gt_path)
+    at = OdometryBuffer(max_samples=len(reference.stamps) + 1)
+    for stamp, pose in reference.pairs():
+        at.add(Odometry(stamp, pose))
+    return [at.pose_at(t) for t in stamps]
 
 
 def values_of(poses: list[Pose2]) -> gtsam.Values:
     values = gtsam.Values()
     for k, p in enumerate(poses):
-        values.insert(X(k), gtsam.Pose2(p.x, p.y, p.theta))
+        values.insert(X(k), to_gtsam(p))
     return values
 
 
@@ -60,10 +58,8 @@ def chi2_per_dof(slam: GraphSlam, poses: list[Pose2]) -> dict[str, float]:
     """Mean χ²/dof of each kind of between-factor with the keyframes at ``poses``."""
     sums = {kind: [] for kind in KINDS}
     for c in slam.constraints:
-        measured = gtsam.Pose2(c.motion.x, c.motion.y, c.motion.theta)
-        a, b = poses[c.i], poses[c.j]
-        actual = gtsam.Pose2(a.x, a.y, a.theta).between(gtsam.Pose2(b.x, b.y, b.theta))
-        e = gtsam.Pose2.Logmap(measured.between(actual))
+        actual = to_gtsam(poses[c.i]).between(to_gtsam(poses[c.j]))
+        e = gtsam.Pose2.Logmap(to_gtsam(c.motion).between(actual))
         sums[c.kind].append(float(e @ c.information @ e) / 3.0)
     return {kind: float(np.mean(v)) if v else float("nan") for kind, v in sums.items()}
 
@@ -80,14 +76,14 @@ def measure(log: Path, gt_path: Path) -> None:
     reference = reference_at(gt_path, [kf.stamp for kf in slam.keyframes])
     onto = estimate[0].compose(reference[0].inverse())
     reference = [onto.compose(p) for p in reference]
-    graph = slam.factor_graph()
+    graph, from_estimate, from_reference = slam.factor_graph(), values_of(estimate), values_of(reference)
     at_estimate, at_reference = chi2_per_dof(slam, estimate), chi2_per_dof(slam, reference)
-    relaxed = gtsam.LevenbergMarquardtOptimizer(graph, values_of(reference), gtsam.LevenbergMarquardtParams()).optimize()
+    relaxed = gtsam.LevenbergMarquardtOptimizer(graph, from_reference, gtsam.LevenbergMarquardtParams()).optimize()
     moved = gtsam.utilities.extractPose2(relaxed)[:, :2] - np.array([(p.x, p.y) for p in estimate])
     print(f"{log.name}: {len(estimate)} keyframes")
     for kind in KINDS:
         print(f"  chi2/dof {kind:13s} at the estimate {at_estimate[kind]:7.3f}   at the reference {at_reference[kind]:7.3f}")
-    print(f"  graph cost at the estimate {graph.error(values_of(estimate)):9.1f}   at the reference {graph.error(values_of(reference)):9.1f}")
+    print(f"  graph cost at the estimate {graph.error(from_estimate):9.1f}   at the reference {graph.error(from_reference):9.1f}")
     print(f"  LM from the reference: cost {graph.error(relaxed):9.1f}, "
           f"largest distance from the estimate {float(np.max(np.hypot(*moved.T))):.4f} m")
 

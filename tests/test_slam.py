@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from common.types import Odometry, Pose2, Scan
-from graphslam.backend import X
+from graphslam.backend import X, to_gtsam
 from graphslam.slam import GraphSlam, SlamConfig
 from tests.synthetic import drifting_odometry, loop_path, scan_at, stream
 
@@ -156,8 +156,8 @@ def test_the_factor_graph_is_the_one_the_estimate_minimises():
     estimate, shaken = gtsam.Values(), gtsam.Values()
     for k, p in enumerate(slam.keyframe_poses()):
         dx, dy, dt = rng.normal(0.0, (0.1, 0.1, math.radians(1.0)))
-        estimate.insert(X(k), gtsam.Pose2(p.x, p.y, p.theta))
-        shaken.insert(X(k), gtsam.Pose2(p.x + dx, p.y + dy, p.theta + dt))
+        estimate.insert(X(k), to_gtsam(p))
+        shaken.insert(X(k), to_gtsam(Pose2(p.x + dx, p.y + dy, p.theta + dt)))
     assert graph.error(estimate) < graph.error(shaken)
     relaxed = gtsam.LevenbergMarquardtOptimizer(graph, shaken, gtsam.LevenbergMarquardtParams()).optimize()
     moved = gtsam.utilities.extractPose2(relaxed)[:, :2] - gtsam.utilities.extractPose2(estimate)[:, :2]
