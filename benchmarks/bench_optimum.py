@@ -9,7 +9,11 @@ moved into the estimate's frame on keyframe 0, where the prior holds it). Per ki
 factor it prints χ² per degree of freedom (plain Gaussian, no robust kernel) at both,
 then the graph's total cost (0.5 χ², loop closures behind their kernel) at both, and
 what Levenberg-Marquardt reaches when started from the reference: its cost and its
-largest distance from the estimate.
+largest distance from the estimate. Last, per kind of link between consecutive keyframes
+(odometry, scan match), the heading error of a chain of n of them against the reference
+(the sum of their heading errors), RMS over the log, beside the random walk that their
+single-link error would give: a chain that errs less than that random walk has links whose
+errors cancel.
 
 Reading it: if LM from the reference ends where the engine ended, the estimate is
 the graph's optimum, and no back-end change (kernels, GNC, more iterations) can bring
@@ -36,6 +40,7 @@ from node.config import MapConfig
 from bench_accuracy import LOGS, ground_truth
 
 KINDS = ("odometry", "scan_match", "loop_closure")
+SPANS = (1, 5, 20, 80)  # keyframes
 
 
 def reference_at(gt_path: Path, stamps: list[float]) -> list[Pose2]:
@@ -64,6 +69,21 @@ def chi2_per_dof(slam: GraphSlam, poses: list[Pose2]) -> dict[str, float]:
     return {kind: float(np.mean(v)) if v else float("nan") for kind, v in sums.items()}
 
 
+def span_heading_errors(slam: GraphSlam, poses: list[Pose2], kind: str) -> dict[int, float]:
+    """RMS heading error [rad] of chains of ``n`` consecutive ``kind`` links against ``poses``, for each n of
+    ``SPANS`` (chains over keyframes without such a link are left out)."""
+    error = np.full(len(poses), np.nan)
+    for c in slam.constraints:
+        if c.kind == kind and c.j == c.i + 1:
+            actual = to_gtsam(poses[c.i]).between(to_gtsam(poses[c.j]))
+            error[c.j] = gtsam.Pose2.Logmap(to_gtsam(c.motion).between(actual))[2]
+    rms = {}
+    for n in SPANS:
+        sums = np.convolve(error, np.ones(n), mode="valid")  # NaN wherever a link is missing
+        rms[n] = float(np.sqrt(np.nanmean(sums**2)))
+    return rms
+
+
 def measure(log: Path, gt_path: Path) -> None:
     slam = GraphSlam(MapConfig().slam, Pose2(0.0, 0.0, 0.0))
     for item in open_log(log):
@@ -86,6 +106,10 @@ def measure(log: Path, gt_path: Path) -> None:
     print(f"  graph cost at the estimate {graph.error(from_estimate):9.1f}   at the reference {graph.error(from_reference):9.1f}")
     print(f"  LM from the reference: cost {graph.error(relaxed):9.1f}, "
           f"largest distance from the estimate {float(np.max(np.hypot(*moved.T))):.4f} m")
+    for kind in ("odometry", "scan_match"):
+        rms = span_heading_errors(slam, reference, kind)
+        chains = "  ".join(f"{n}: {np.degrees(e):5.2f} ({np.degrees(rms[1]) * n**0.5:5.2f})" for n, e in rms.items())
+        print(f"  heading error of a chain of n {kind} links, deg (random walk of one link's):  {chains}")
 
 
 def main() -> None:
