@@ -30,7 +30,7 @@ import gtsam
 import numpy as np
 
 from common.types import Odometry, Pose2
-from graphslam.backend import X, to_gtsam
+from graphslam.backend import Constraint, X, to_gtsam
 from graphslam.odometry import OdometryBuffer
 from graphslam.readers import open_log
 from graphslam.slam import GraphSlam
@@ -59,12 +59,17 @@ def values_of(poses: list[Pose2]) -> gtsam.Values:
     return values
 
 
+def residual(c: Constraint, poses: list[Pose2]) -> np.ndarray:
+    """The between-factor's error (x, y, theta in its tangent space) with the keyframes at ``poses``."""
+    actual = to_gtsam(poses[c.i]).between(to_gtsam(poses[c.j]))
+    return gtsam.Pose2.Logmap(to_gtsam(c.motion).between(actual))
+
+
 def chi2_per_dof(slam: GraphSlam, poses: list[Pose2]) -> dict[str, float]:
     """Mean χ²/dof of each kind of between-factor with the keyframes at ``poses``."""
     sums = {kind: [] for kind in KINDS}
     for c in slam.constraints:
-        actual = to_gtsam(poses[c.i]).between(to_gtsam(poses[c.j]))
-        e = gtsam.Pose2.Logmap(to_gtsam(c.motion).between(actual))
+        e = residual(c, poses)
         sums[c.kind].append(float(e @ c.information @ e) / 3.0)
     return {kind: float(np.mean(v)) if v else float("nan") for kind, v in sums.items()}
 
@@ -75,8 +80,7 @@ def span_heading_errors(slam: GraphSlam, poses: list[Pose2], kind: str) -> dict[
     error = np.full(len(poses), np.nan)
     for c in slam.constraints:
         if c.kind == kind and c.j == c.i + 1:
-            actual = to_gtsam(poses[c.i]).between(to_gtsam(poses[c.j]))
-            error[c.j] = gtsam.Pose2.Logmap(to_gtsam(c.motion).between(actual))[2]
+            error[c.j] = residual(c, poses)[2]
     rms = {}
     for n in SPANS:
         sums = np.convolve(error, np.ones(n), mode="valid")  # NaN wherever a link is missing
