@@ -10,10 +10,10 @@ factor it prints χ² per degree of freedom (plain Gaussian, no robust kernel) a
 then the graph's total cost (0.5 χ², loop closures behind their kernel) at both, and
 what Levenberg-Marquardt reaches when started from the reference: its cost and its
 largest distance from the estimate. Last, per kind of link between consecutive keyframes
-(odometry, scan match), the heading error of a chain of n of them against the reference
-(the sum of their heading errors), RMS over the log, beside the random walk that their
+(odometry, scan match), the heading and the translation error of a chain of n of them (their
+motions composed) against the reference, RMS over the log, beside the random walk that their
 single-link error would give: a chain that errs less than that random walk has links whose
-errors cancel.
+errors cancel. (A chain's translation error also grows with its heading error, by the lever arm.)
 
 Reading it: if LM from the reference ends where the engine ended, the estimate is
 the graph's optimum, and no back-end change (kernels, GNC, more iterations) can bring
@@ -24,6 +24,7 @@ it nearer the reference; only factors that agree better with the reference can
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import gtsam
@@ -74,17 +75,24 @@ def chi2_per_dof(slam: GraphSlam, poses: list[Pose2]) -> dict[str, float]:
     return {kind: float(np.mean(v)) if v else float("nan") for kind, v in sums.items()}
 
 
-def span_heading_errors(slam: GraphSlam, poses: list[Pose2], kind: str) -> dict[int, float]:
-    """RMS heading error [rad] of chains of ``n`` consecutive ``kind`` links against ``poses``, for each n of
-    ``SPANS`` (chains over keyframes without such a link are left out)."""
-    error = np.full(len(poses), np.nan)
-    for c in slam.constraints:
-        if c.kind == kind and c.j == c.i + 1:
-            error[c.j] = residual(c, poses)[2]
+def span_errors(slam: GraphSlam, poses: list[Pose2], kind: str) -> dict[int, tuple[float, float]]:
+    """RMS heading [rad] and translation [m] error of chains of ``n`` consecutive ``kind`` links, their measured
+    motions composed, against the relative pose of ``poses`` over the chain, for each n of ``SPANS`` (chains over
+    keyframes without such a link are left out)."""
+    links = {c.j: to_gtsam(c.motion) for c in slam.constraints if c.kind == kind and c.j == c.i + 1}
     rms = {}
     for n in SPANS:
-        sums = np.convolve(error, np.ones(n), mode="valid")  # NaN wherever a link is missing
-        rms[n] = float(np.sqrt(np.nanmean(sums**2)))
+        headings, translations = [], []
+        for j in range(n, len(poses)):
+            if not all(k in links for k in range(j - n + 1, j + 1)):
+                continue
+            chain = gtsam.Pose2()
+            for k in range(j - n + 1, j + 1):
+                chain = chain.compose(links[k])
+            error = to_gtsam(poses[j - n]).between(to_gtsam(poses[j])).between(chain)
+            headings.append(error.theta())
+            translations.append(math.hypot(error.x(), error.y()))
+        rms[n] = (float(np.sqrt(np.mean(np.square(headings)))), float(np.sqrt(np.mean(np.square(translations)))))
     return rms
 
 
@@ -111,9 +119,12 @@ def measure(log: Path, gt_path: Path) -> None:
     print(f"  LM from the reference: cost {graph.error(relaxed):9.1f}, "
           f"largest distance from the estimate {float(np.max(np.hypot(*moved.T))):.4f} m")
     for kind in ("odometry", "scan_match"):
-        rms = span_heading_errors(slam, reference, kind)
-        chains = "  ".join(f"{n}: {np.degrees(e):5.2f} ({np.degrees(rms[1]) * n**0.5:5.2f})" for n, e in rms.items())
-        print(f"  heading error of a chain of n {kind} links, deg (random walk of one link's):  {chains}")
+        rms = span_errors(slam, reference, kind)
+        h1, t1 = rms[1]
+        headings = "  ".join(f"{n}: {np.degrees(h):5.2f} ({np.degrees(h1) * n**0.5:5.2f})" for n, (h, _) in rms.items())
+        translations = "  ".join(f"{n}: {100 * t:6.2f} ({100 * t1 * n**0.5:6.2f})" for n, (_, t) in rms.items())
+        print(f"  heading error of a chain of n {kind} links, deg (random walk of one link's):  {headings}")
+        print(f"  translation error of a chain of n {kind} links, cm (random walk of one link's):  {translations}")
 
 
 def main() -> None:
