@@ -31,7 +31,7 @@ import gtsam
 import numpy as np
 
 from common.types import Odometry, Pose2
-from graphslam.backend import Constraint, X, to_gtsam
+from graphslam.backend import X, to_gtsam
 from graphslam.odometry import OdometryBuffer
 from graphslam.readers import open_log
 from graphslam.slam import GraphSlam
@@ -60,17 +60,12 @@ def values_of(poses: list[Pose2]) -> gtsam.Values:
     return values
 
 
-def residual(c: Constraint, poses: list[Pose2]) -> np.ndarray:
-    """The between-factor's error (x, y, theta in its tangent space) with the keyframes at ``poses``."""
-    actual = to_gtsam(poses[c.i]).between(to_gtsam(poses[c.j]))
-    return gtsam.Pose2.Logmap(to_gtsam(c.motion).between(actual))
-
-
 def chi2_per_dof(slam: GraphSlam, poses: list[Pose2]) -> dict[str, float]:
     """Mean χ²/dof of each kind of between-factor with the keyframes at ``poses``."""
     sums = {kind: [] for kind in KINDS}
     for c in slam.constraints:
-        e = residual(c, poses)
+        actual = to_gtsam(poses[c.i]).between(to_gtsam(poses[c.j]))
+        e = gtsam.Pose2.Logmap(to_gtsam(c.motion).between(actual))
         sums[c.kind].append(float(e @ c.information @ e) / 3.0)
     return {kind: float(np.mean(v)) if v else float("nan") for kind, v in sums.items()}
 
