@@ -2,7 +2,9 @@
 
 Per scan: predict from wheel odometry, its heading drift per metre removed (learnt
 from the scan matches, see ``odometry_calibration``), or from a constant-velocity guess
-when there is none, and register against a local map of recent keyframes with KISS-ICP. When
+when there is none, and register against a local map of recent keyframes with KISS-ICP
+(with ``frontend.register_every_scan`` off, only once the wheels have moved a keyframe's distance
+or rotation, as Gmapping's linearUpdate / angularUpdate: the scans between follow the wheels). When
 that fails (a fast turn, odometry jittering by tens of degrees) a correlative
 search over the correction limits finds the start ICP needs. On a keyframe: add
 odometry and scan-matching factors (point-to-line information, calibrated against
@@ -58,6 +60,11 @@ class FrontendConfig(BaseModel):
     reseed_after: int = Field(
         3, ge=1, description="keyframes failing registration in a row: the map no longer covers the robot, so the "
         "next one enters the local map at its odometry pose (before that, failed scans stay out)"
+    )
+    register_every_scan: bool = Field(
+        True, description="False: with wheel odometry, a scan is registered only once odometry has moved a keyframe's "
+        "distance or rotation from the last keyframe (Gmapping's linearUpdate / angularUpdate); the scans between "
+        "get odometry's motion from that keyframe"
     )
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
 
@@ -120,31 +127,36 @@ class GraphSlam:
         self._last_stamp = scan.stamp
         self.counts["scans"] += 1
         fc = self.config.frontend
-        points = self._registrar.prepare(scan.points(fc.max_range))
         odom = self._odometry.pose_at(scan.stamp)
         if not self.keyframes:
-            self._add_keyframe(scan, points, odom, self.initial_pose, None, None)
+            self._add_keyframe(scan, self._registrar.prepare(scan.points(fc.max_range)), odom, self.initial_pose, None, None)
             return self.pose
 
         last = self.keyframes[-1]
         anchor = self._kf_pose(-1)
-        if odom is not None and last.odometry is not None:
-            guess = anchor.compose(last.odometry.between(odom))
+        wheels = odom is not None and last.odometry is not None
+        guess = anchor.compose(last.odometry.between(odom)) if wheels else self._last_pose.compose(self._velocity)
+        if wheels and not fc.register_every_scan and not self._keyframe_due(anchor.between(guess)):
+            self.counts["scans_not_registered"] += 1
+            points, alignment, pose = None, None, guess
         else:
-            guess = self._last_pose.compose(self._velocity)
-        alignment = self._register(points, guess, odom is not None)
-        accepted = alignment is not None
-        if not accepted:
-            self.counts["registration_fallbacks"] += 1
-        pose = alignment.pose if accepted else guess
+            points = self._registrar.prepare(scan.points(fc.max_range))
+            alignment = self._register(points, guess, odom is not None)
+            if alignment is None:
+                self.counts["registration_fallbacks"] += 1
+            pose = guess if alignment is None else alignment.pose
         motion = anchor.between(pose)
         self._velocity = self._last_pose.between(pose)
-        if math.hypot(motion.x, motion.y) >= fc.keyframe_distance or abs(motion.theta) >= fc.keyframe_rotation:
-            self._add_keyframe(scan, points, odom, pose, motion, alignment.information if accepted else None)
+        if self._keyframe_due(motion):  # never for a scan not registered
+            self._add_keyframe(scan, points, odom, pose, motion, None if alignment is None else alignment.information)
         else:
             self._scans.append((scan.stamp, len(self.keyframes) - 1, motion))
             self._last_pose = pose
         return self.pose
+
+    def _keyframe_due(self, motion: Pose2) -> bool:
+        fc = self.config.frontend
+        return math.hypot(motion.x, motion.y) >= fc.keyframe_distance or abs(motion.theta) >= fc.keyframe_rotation
 
     def _register(self, points: np.ndarray, guess: Pose2, bounded: bool) -> Alignment | None:
         """Scan-to-map ICP from ``guess``; when that fails (a fast turn, a jittering odometry) a
@@ -342,6 +354,7 @@ class GraphSlam:
         return {
             "scans": self.counts["scans"],
             "scans_out_of_order": self.counts["scans_out_of_order"],
+            "scans_not_registered": self.counts["scans_not_registered"],
             "keyframes": len(self.keyframes),
             "registration_fallbacks": self.counts["registration_fallbacks"],
             "registration_rescues": self.counts["registration_rescues"],

@@ -37,6 +37,30 @@ def test_drifted_loop_is_recovered_and_closed():
     assert slam.summary()["factors"]["scan_match"] > 0
 
 
+def test_only_keyframe_candidates_are_registered_when_asked():
+    """``register_every_scan: false``: a scan is matched only once the wheels have moved it a keyframe's
+    distance or rotation from the last keyframe; the scans between follow the wheels from that keyframe,
+    and the loop is still recovered within the 6 cm of every scan registered."""
+    truth = loop_path(steps=120)
+    odom = drifting_odometry(truth, np.random.default_rng(1), bias=0.05, noise=0.02)
+    config = SlamConfig()
+    config.frontend.register_every_scan = False
+    config.odometry_calibration.enabled = False  # the wheels' motion is then the logged one
+    slam = run(stream(truth, odom), config, initial_pose=truth[0])
+    skipped = slam.counts["scans_not_registered"]
+    assert skipped > 0.3 * len(truth) and skipped + len(slam.keyframes) <= len(truth)
+    assert max_error(slam, truth) < 0.06
+    assert slam.summary()["loop_closures"]["accepted"] >= 1
+    by_stamp = dict(zip((100.0 + i * 0.2 for i in range(len(odom))), odom))
+    poses, kf_poses = dict(slam.trajectory()), slam.keyframe_poses()
+    kf_of = {kf.stamp: kf for kf in slam.keyframes}
+    i = next(i for i in range(1, len(truth)) if 100.0 + i * 0.2 not in kf_of)  # a scan between keyframes
+    stamp = 100.0 + i * 0.2
+    kf = max((k for k in slam.keyframes if k.stamp < stamp), key=lambda k: k.stamp)
+    wheels = kf_poses[kf.index].compose(by_stamp[kf.stamp].between(by_stamp[stamp]))
+    assert poses[stamp].distance(wheels) < 1e-9
+
+
 def test_scan_matching_alone_carries_the_pose_without_odometry():
     truth = loop_path(steps=160)
     items = [i for i in stream(truth, truth) if isinstance(i, Scan)]

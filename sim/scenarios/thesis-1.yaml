@@ -58,6 +58,8 @@ slam:                      # ICP input thinned and loop closures sampled for spe
   frontend:
     max_range: 8.0           # ICP uses returns up to 8 m (the lidar reaches 10 m): the 5.9 m passage of thesis-4/5
                              # needs its far ends, or scan matching slides along it (4 m: ATE 0.03 m in thesis-4)
+    register_every_scan: false  # a scan is matched only when the wheels say it is a keyframe (Gmapping's linearUpdate /
+                             # angularUpdate): two in three SLAM scans lie between keyframes (docs/speed.md)
     registration:
       scan_voxel_size: 0.1   # query scan down-sampled to 10 cm (default 5 cm)
       max_points_per_voxel: 3  # local-map points per 10 cm voxel (default 10)
