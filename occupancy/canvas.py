@@ -40,8 +40,20 @@ def resample_onto(source: MapImage, canvas: MapImage) -> np.ndarray:
     row_ok = (rows >= 0) & (rows < source.height)
     col_ok = (cols >= 0) & (cols < source.width)
     if row_ok.any() and col_ok.any():
-        out[np.ix_(row_ok, col_ok)] = source.pixels[np.ix_(rows[row_ok], cols[col_ok])]
+        into = (_run(np.flatnonzero(row_ok)), _run(np.flatnonzero(col_ok)))
+        taken = (_run(rows[row_ok]), _run(cols[col_ok]))
+        if all(isinstance(i, slice) for i in into + taken):  # grids a whole number of cells apart: a block copy
+            out[into] = source.pixels[taken]
+        else:
+            out[np.ix_(row_ok, col_ok)] = source.pixels[np.ix_(rows[row_ok], cols[col_ok])]
     return out
+
+
+def _run(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice when its values are consecutive and ascending, else unchanged."""
+    if len(index) > 1 and not (np.diff(index) == 1).all():
+        return index
+    return slice(int(index[0]), int(index[-1]) + 1)
 
 
 def _same_grid(m: MapImage, canvas: MapImage) -> bool:
