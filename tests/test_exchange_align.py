@@ -42,6 +42,16 @@ def test_offset_origins_place_each_cell_at_its_world_coordinate():
     assert np.count_nonzero(pair.b != UNKNOWN) == b.pixels.size
 
 
+def test_a_map_whole_cells_off_the_canvas_lands_cell_for_cell():
+    rng = np.random.default_rng(2)
+    a = MapImage(rng.integers(0, 256, (23, 31), dtype=np.uint8), 0.05, -1.2, 0.35)
+    b = _map(40, 50, 0.05, -1.5, -0.4, UNKNOWN)  # 6 cells left of a, 15 below, a inside it
+    placed = align(a, b).a
+    top = 40 - 15 - 23  # image rows count from the top
+    np.testing.assert_array_equal(placed[top : top + 23, 6 : 6 + 31], a.pixels)
+    assert np.count_nonzero(placed != UNKNOWN) == np.count_nonzero(a.pixels != UNKNOWN)
+
+
 def test_different_resolutions_use_the_finer_grid_with_nearest_neighbour():
     coarse = MapImage(np.array([[0, 100], [200, 254]], np.uint8), 0.1, 0.0, 0.0)
     fine = _map(4, 4, 0.05, 0.0, 0.0, UNKNOWN)
