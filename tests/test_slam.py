@@ -1,3 +1,4 @@
+import bisect
 import math
 
 import gtsam
@@ -38,7 +39,7 @@ def test_drifted_loop_is_recovered_and_closed():
 
 
 def test_only_keyframe_candidates_are_registered_when_asked():
-    """``register_every_scan: false``: a scan is matched only once the wheels have moved it a keyframe's
+    """``register_every_scan: false``: a scan is matched only once the wheels have moved the robot a keyframe's
     distance or rotation from the last keyframe; the scans between follow the wheels from that keyframe,
     and the loop is still recovered within the 6 cm of every scan registered."""
     truth = loop_path(steps=120)
@@ -51,14 +52,14 @@ def test_only_keyframe_candidates_are_registered_when_asked():
     assert skipped > 0.3 * len(truth) and skipped + len(slam.keyframes) <= len(truth)
     assert max_error(slam, truth) < 0.06
     assert slam.summary()["loop_closures"]["accepted"] >= 1
-    by_stamp = dict(zip((100.0 + i * 0.2 for i in range(len(odom))), odom))
-    poses, kf_poses = dict(slam.trajectory()), slam.keyframe_poses()
-    kf_of = {kf.stamp: kf for kf in slam.keyframes}
-    i = next(i for i in range(1, len(truth)) if 100.0 + i * 0.2 not in kf_of)  # a scan between keyframes
-    stamp = 100.0 + i * 0.2
-    kf = max((k for k in slam.keyframes if k.stamp < stamp), key=lambda k: k.stamp)
-    wheels = kf_poses[kf.index].compose(by_stamp[kf.stamp].between(by_stamp[stamp]))
-    assert poses[stamp].distance(wheels) < 1e-9
+    wheels_at = {100.0 + i * 0.2: o for i, o in enumerate(odom)}  # the stamps of ``stream``
+    kf_poses, kf_stamps = slam.keyframe_poses(), [kf.stamp for kf in slam.keyframes]
+    following = 0
+    for stamp, pose in slam.trajectory():
+        k = bisect.bisect_right(kf_stamps, stamp) - 1
+        wheels = kf_poses[k].compose(wheels_at[kf_stamps[k]].between(wheels_at[stamp]))
+        following += stamp != kf_stamps[k] and pose.distance(wheels) < 1e-9
+    assert following == skipped
 
 
 def test_scan_matching_alone_carries_the_pose_without_odometry():
