@@ -259,8 +259,8 @@ class RosbagReader:
         values = (message.angle_min, message.angle_increment, message.range_min, message.range_max)
         if not all(math.isfinite(v) for v in values):
             raise ValueError("scan geometry is not finite")
-        ranges = np.array(message.ranges, dtype=float)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore"):  # garbled bytes may cast to NaN: beams without a return, as NaN always is
+            ranges = np.array(message.ranges, dtype=float)
             negative = ranges < 0.0
         if negative.any():
             ranges[negative] = np.nan
