@@ -60,9 +60,7 @@ class DeadReckoning:
     def _is_keyframe(self, pose: Pose2) -> bool:
         if not self._kf_poses:
             return True
-        motion = self._kf_poses[-1].between(pose)
-        fc = self.config
-        return math.hypot(motion.x, motion.y) >= fc.keyframe_distance or abs(motion.theta) >= fc.keyframe_rotation
+        return self.config.keyframe_due(self._kf_poses[-1].between(pose))
 
     @property
     def pose(self) -> Pose2:

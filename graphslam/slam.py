@@ -68,6 +68,10 @@ class FrontendConfig(BaseModel):
     )
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
 
+    def keyframe_due(self, motion: Pose2) -> bool:
+        """Whether ``motion`` from the last keyframe makes a new one (the rule of every pose source)."""
+        return math.hypot(motion.x, motion.y) >= self.keyframe_distance or abs(motion.theta) >= self.keyframe_rotation
+
 
 class SlamConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -136,7 +140,7 @@ class GraphSlam:
         anchor = self._kf_pose(-1)
         wheels = odom is not None and last.odometry is not None
         guess = anchor.compose(last.odometry.between(odom)) if wheels else self._last_pose.compose(self._velocity)
-        if wheels and not fc.register_every_scan and not self._keyframe_due(anchor.between(guess)):
+        if wheels and not fc.register_every_scan and not fc.keyframe_due(anchor.between(guess)):
             self.counts["scans_not_registered"] += 1
             points, alignment, pose = None, None, guess
         else:
@@ -147,16 +151,12 @@ class GraphSlam:
             pose = guess if alignment is None else alignment.pose
         motion = anchor.between(pose)
         self._velocity = self._last_pose.between(pose)
-        if self._keyframe_due(motion):  # never for a scan not registered
+        if fc.keyframe_due(motion):  # never for a scan not registered
             self._add_keyframe(scan, points, odom, pose, motion, None if alignment is None else alignment.information)
         else:
             self._scans.append((scan.stamp, len(self.keyframes) - 1, motion))
             self._last_pose = pose
         return self.pose
-
-    def _keyframe_due(self, motion: Pose2) -> bool:
-        fc = self.config.frontend
-        return math.hypot(motion.x, motion.y) >= fc.keyframe_distance or abs(motion.theta) >= fc.keyframe_rotation
 
     def _register(self, points: np.ndarray, guess: Pose2, bounded: bool) -> Alignment | None:
         """Scan-to-map ICP from ``guess``; when that fails (a fast turn, a jittering odometry) a
