@@ -15,8 +15,10 @@ same subset (scenario:seed, shortened to ``--steps``; 0 = full length) in
 REV's tree and in this one, each run a child process with ``PYTHONPATH`` on its
 tree, alternating which tree goes first in each of the rounds so machine noise
 hits both. It prints each run's child CPU seconds (``getrusage`` of the
-children: the interpreter's start and imports included, other processes not)
-and the CPU seconds in ``sim.runner.run`` alone, the speed-up baseline/current
+children: the interpreter's start, imports and the run's files included, other
+processes not), the CPU seconds in ``sim.runner.run`` alone and in writing the
+run's files (maps, figures, trajectories: what every job of a batch writes after
+its run), the speed-up baseline/current
 per round (median and range), and whether both trees measured the same run:
 protocol counts, keyframes and loop closures exactly, ATE and map coverage to
 the last digit or by how much they differ. Figures: docs/speed.md.
@@ -78,16 +80,22 @@ def profile(name: str, steps: int) -> None:
         print(f"  {part:32s} {cumulative:7.2f} s  {100 * cumulative / total:5.1f} %")
 
 
-#: one run in a child process: which tree it imported, its measures reduced to what must agree
+#: one run in a child process, its files written as a batch job writes them: which tree it imported, the CPU
+#: seconds in run() and in writing the files, its measures reduced to what must agree
 CHILD = r"""
-import json, sys
+import json, sys, tempfile, time
 from sim.measures import measure
+from sim.outputs import write_run
 from sim.runner import run
 from sim.scenario import load_scenario
 import sim
 name, seed, overrides = sys.argv[1], int(sys.argv[2]), json.loads(sys.argv[3])
 result = run(load_scenario(name, overrides), seed)
 m = measure(result)
+started = time.process_time()
+with tempfile.TemporaryDirectory() as out:
+    write_run(result, m, out)  # the run's files, as every job of a batch writes them
+files_cpu_s = time.process_time() - started
 counts, values = {}, {}
 for robot, r, summary in zip(m["robots"], result.robots, (r.slam or {} for r in result.robots)):
     for key in ("received", "considered", "accepted", "rejected", "maps_sent", "blocked_steps"):
@@ -97,7 +105,7 @@ for robot, r, summary in zip(m["robots"], result.robots, (r.slam or {} for r in 
     values[f"{robot['robot']}.ate"] = robot["ate_estimate"]
     for which in ("global_vs_truth", "local_vs_truth"):
         values[f"{robot['robot']}.{which}.coverage"] = (robot[which] or {}).get("coverage")
-print(json.dumps({"tree": sim.__file__, "run_cpu_s": result.cpu_time, "counts": counts, "values": values}))
+print(json.dumps({"tree": sim.__file__, "run_cpu_s": result.cpu_time, "files_cpu_s": files_cpu_s, "counts": counts, "values": values}))
 """
 
 
@@ -135,6 +143,7 @@ def compare(rev: str, subset: list[tuple[str, int]], steps: int, rounds: int) ->
         trees = {"baseline": baseline, "current": CURRENT}
         cpu: dict[str, dict[tuple[str, int], list[float]]] = {t: defaultdict(list) for t in trees}
         in_run: dict[str, dict[tuple[str, int], list[float]]] = {t: defaultdict(list) for t in trees}
+        files: dict[str, dict[tuple[str, int], list[float]]] = {t: defaultdict(list) for t in trees}
         results: dict[str, dict] = {}
         for r in range(rounds):
             order = ("baseline", "current") if r % 2 == 0 else ("current", "baseline")
@@ -143,6 +152,7 @@ def compare(rev: str, subset: list[tuple[str, int]], steps: int, rounds: int) ->
                     results[tree] = _child_run(trees[tree], *job, steps)
                     cpu[tree][job].append(results[tree]["cpu_s"])
                     in_run[tree][job].append(results[tree]["run_cpu_s"])
+                    files[tree][job].append(results[tree]["files_cpu_s"])
                 diffs = _differences(results["baseline"], results["current"]) if r == 0 else []
                 print(f"round {r + 1} {job[0]} seed {job[1]}: baseline {cpu['baseline'][job][-1]:6.1f} CPU s, "
                       f"current {cpu['current'][job][-1]:6.1f} CPU s"
@@ -151,12 +161,15 @@ def compare(rev: str, subset: list[tuple[str, int]], steps: int, rounds: int) ->
                     print(f"    {line}")
     length = f"{steps} steps" if steps else "full length"
     print(f"\n{rev} (baseline) vs the working tree, {len(subset)} runs of {length}, {rounds} rounds, child CPU s:")
-    print(f"{'run':18s} {'baseline':>9s} {'current':>9s} {'speed-up':>9s}   (in run() alone: baseline, current, speed-up)")
+    print(f"{'run':18s} {'baseline':>9s} {'current':>9s} {'speed-up':>9s}   (in run() alone: baseline, current, speed-up;"
+          " writing the files: the same)")
     for job in subset:
         b, c = statistics.median(cpu["baseline"][job]), statistics.median(cpu["current"][job])
         rb, rc = statistics.median(in_run["baseline"][job]), statistics.median(in_run["current"][job])
-        print(f"{job[0] + ' seed ' + str(job[1]):18s} {b:9.1f} {c:9.1f} {b / c:8.2f}x   {rb:9.1f} {rc:9.1f} {rb / rc:8.2f}x")
-    for what, table in (("child CPU", cpu), ("CPU in run()", in_run)):
+        fb, fc = statistics.median(files["baseline"][job]), statistics.median(files["current"][job])
+        print(f"{job[0] + ' seed ' + str(job[1]):18s} {b:9.1f} {c:9.1f} {b / c:8.2f}x   {rb:9.1f} {rc:9.1f} {rb / rc:8.2f}x"
+              f"   {fb:6.2f} {fc:6.2f} {fb / fc:6.2f}x")
+    for what, table in (("child CPU", cpu), ("CPU in run()", in_run), ("CPU writing the files", files)):
         ratios = [sum(table["baseline"][j][r] for j in subset) / sum(table["current"][j][r] for j in subset) for r in range(rounds)]
         print(f"whole subset, {what}: speed-up {statistics.median(ratios):.2f}x median over rounds "
               f"(range {min(ratios):.2f}-{max(ratios):.2f}x)")

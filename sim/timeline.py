@@ -23,6 +23,10 @@ from sim.runner import RunResult
 #: marker per outcome (matplotlib marker codes)
 OUTCOME_MARKERS = {"accepted": "o", "rejected": "X", "first": "*", "ignored": "|"}
 _ROW_INCHES, _WIDTH_INCHES, _DPI = 1.7, 10.0, 100  # 1000 px wide
+#: margins around the rows and the gap between two (each row's title sits in its gap); the top margin holds
+#: the figure's title, the legend's rows and the first row's title
+_LEFT_INCHES, _RIGHT_INCHES, _BOTTOM_INCHES, _GAP_INCHES = 0.7, 0.15, 0.5, 0.35
+_TITLE_INCHES, _LEGEND_ROW_INCHES, _LEGEND_COLUMNS = 0.55, 0.22, 6
 _UNKNOWN_SENDER = (0.5, 0.5, 0.5)
 
 
@@ -36,16 +40,23 @@ def timeline_figure(result: RunResult) -> Figure:
     colours = {rid: _rgb(c) for rid, c in robot_colours(robots).items()}
     values = [d["rmsd"] or 0.0 for r in robots for d in r.protocol.get("decisions", [])]
     top = max([result.threshold or 0.0, *values]) * 1.15 or 1.0
-    figure = Figure(figsize=(_WIDTH_INCHES, _ROW_INCHES * len(robots) + 1.4), dpi=_DPI, layout="constrained")
+    names = {r.robot_id: r.name for r in robots}
+    handles = _legend(names, colours, result.threshold)
+    top_inches = _TITLE_INCHES + _LEGEND_ROW_INCHES * -(-len(handles) // _LEGEND_COLUMNS)
+    height = _ROW_INCHES * len(robots) + top_inches + _BOTTOM_INCHES
+    figure = Figure(figsize=(_WIDTH_INCHES, height), dpi=_DPI)
+    figure.subplots_adjust(  # fixed margins: a constrained layout would cost more than the drawing itself
+        left=_LEFT_INCHES / _WIDTH_INCHES, right=1 - _RIGHT_INCHES / _WIDTH_INCHES,
+        top=1 - top_inches / height, bottom=_BOTTOM_INCHES / height, hspace=_GAP_INCHES / (_ROW_INCHES - _GAP_INCHES),
+    )
     axes = figure.subplots(len(robots), 1, sharex=True, squeeze=False)[:, 0]
     for ax, robot in zip(axes, robots):
         removed_at = None if robot.removed_at_step is None else robot.removed_at_step * result.duration / result.steps
         _draw_row(ax, robot.name, robot.protocol, colours, result.threshold, top, removed_at)
     axes[-1].set_xlim(0.0, result.duration)
     axes[-1].set_xlabel("simulated time [s] (send time of each map)")
-    names = {r.robot_id: r.name for r in robots}
     figure.legend(
-        handles=_legend(names, colours, result.threshold), loc="outside upper center", ncols=6, fontsize=9,
+        handles=handles, loc="upper center", ncols=_LEGEND_COLUMNS, fontsize=9,
         frameon=False, title=f"{result.scenario} seed {result.seed}: the maps each robot received", title_fontsize=12,
     )
     return figure

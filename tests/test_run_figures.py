@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from PIL import Image
 
 from occupancy.map_image import FREE, OCCUPIED, UNKNOWN
@@ -127,6 +129,28 @@ def test_timeline_has_a_row_per_robot_with_every_decision_and_the_threshold(tiny
         assert set(threshold.get_ydata()) == {result.threshold}
     png = _read(write_timeline(result, tmp_path / "timeline.png"))
     assert max(png.shape[:2]) >= FIGURE_LONG_SIDE
+
+
+@pytest.mark.parametrize("fleet", [1, 3, 20])
+def test_timeline_legend_titles_and_labels_stay_inside_and_apart(tiny_run, fleet):
+    """The margins are fixed, not laid out: the legend must still clear the first row's title, and no text
+    may leave the figure, whether the legend has one row or five."""
+    result, _ = tiny_run
+    robots = [dataclasses.replace(result.robots[i % len(result.robots)], robot_id=i, name=f"rvr{i}") for i in range(fleet)]
+    figure = timeline_figure(dataclasses.replace(result, robots=robots))
+    FigureCanvasAgg(figure).draw()  # a Figure without pyplot has no renderer until a canvas draws it
+    renderer = figure.canvas.get_renderer()
+    page = figure.bbox
+    (legend,) = figure.legends
+    box = legend.get_window_extent(renderer)
+    first = figure.axes[0].get_tightbbox(renderer)  # the row with its title and tick labels
+    assert box.y0 >= first.y1 - 1, "the legend overlaps the first row"
+    for ax in figure.axes:
+        tight = ax.get_tightbbox(renderer)
+        assert page.x0 <= tight.x0 and tight.x1 <= page.x1 and page.y0 <= tight.y0 and tight.y1 <= page.y1
+    for upper, lower in zip(figure.axes, figure.axes[1:]):
+        assert lower.get_tightbbox(renderer).y1 <= upper.get_window_extent(renderer).y0 + 1, "a row's title overlaps the row above"
+    assert page.x0 <= box.x0 and box.x1 <= page.x1 and box.y1 <= page.y1
 
 
 def test_frames_are_taken_every_interval_and_leave_the_run_unchanged(tiny_run, tmp_path):
