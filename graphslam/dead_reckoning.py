@@ -69,6 +69,9 @@ class DeadReckoning:
     def keyframe_poses(self) -> list[Pose2]:
         return list(self._kf_poses)
 
+    def keyframe_pose_array(self) -> np.ndarray:
+        return np.array([(p.x, p.y, p.theta) for p in self._kf_poses]).reshape(-1, 3)
+
     def pose_covariance(self) -> None:
         """Raw odometry has no estimate of its own uncertainty."""
         return None

@@ -310,6 +310,11 @@ class GraphSlam:
     def keyframe_poses(self) -> list[Pose2]:
         return [Pose2(*row) for row in self._kf.tolist()]
 
+    def keyframe_pose_array(self) -> np.ndarray:
+        """The keyframe estimates as N×3 rows of x, y, theta (a copy): ``keyframe_poses`` without a
+        ``Pose2`` per keyframe, for callers that look at every keyframe often."""
+        return self._kf.copy()
+
     def pose_covariance(self) -> np.ndarray | None:
         """The newest keyframe's marginal covariance (x, y, theta in its own frame), once per keyframe;
         None before the first keyframe."""

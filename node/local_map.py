@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from common.types import Pose2
 from graphslam.slam import GraphSlam
 from occupancy.grid import GridConfig, OccupancyGrid
 from occupancy.map_image import MapImage
@@ -29,8 +30,7 @@ class LocalMapper:
 
     def update(self, slam: GraphSlam) -> MapImage | None:
         """The local map from ``slam``'s keyframes, or None before the first keyframe."""
-        keyframe_poses = slam.keyframe_poses()
-        poses = np.array([(p.x, p.y, p.theta) for p in keyframe_poses]).reshape(-1, 3)
+        poses = slam.keyframe_pose_array()  # every keyframe, at every refresh: no Pose2 each
         n = len(self._inserted)
         if n:
             moved = poses[:n] - self._inserted
@@ -39,7 +39,7 @@ class LocalMapper:
                 self._grid = OccupancyGrid(self.config)
                 n = 0
                 self.rebuilds += 1
-        for kf, pose in zip(slam.keyframes[n:], keyframe_poses[n:]):
-            self._grid.insert_scan(pose, kf.scan)
+        for kf, (x, y, theta) in zip(slam.keyframes[n:], poses[n:].tolist()):
+            self._grid.insert_scan(Pose2(x, y, theta), kf.scan)
         self._inserted = poses
         return None if self._grid.is_empty else self._grid.to_map_image()

@@ -19,6 +19,7 @@ def test_poses_are_the_odometry_composed_onto_the_initial_pose_and_keyframes_fol
     assert (pose.x, pose.y, pose.theta) == pytest.approx((1.0, 3.0, np.pi / 2))  # world: along +y
     assert len(source.keyframes) == 4  # at 0, 0.3, 0.6, 0.9 m
     assert len(source.trajectory()) == 11 and source.summary()["keyframes"] == 4
+    np.testing.assert_allclose(source.keyframe_pose_array(), [(1.0, 2.0 + 0.3 * k, np.pi / 2) for k in range(4)], atol=1e-12)
 
 
 def test_scans_before_odometry_or_out_of_order_are_dropped_and_counted():
