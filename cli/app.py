@@ -181,6 +181,10 @@ def sim_command(
     progress: bool = typer.Option(True, help="show a progress bar"),
     serve: Optional[str] = typer.Option(None, "--serve", metavar="[HOST:]PORT", help=SERVE_HELP + "; with --workers > 1 and several runs, progress only"),
     animate: bool = typer.Option(False, "--animate", help="also write figures/animation.gif per run: the robots moving, their global maps growing"),
+    figures: bool = typer.Option(
+        True, "--figures/--no-figures",
+        help="write each run's figures/ (map figures, exchange timeline); --no-figures for large sweeps: the maps, trajectories, measures, tables and the sweep's figures are still written",
+    ),
 ) -> None:
     """Simulate a swarm: maps, trajectories and protocol stats per robot, the thesis' tables, figures."""
     from rich.console import Console
@@ -215,7 +219,7 @@ def sim_command(
         jobs = sweep_jobs(scenarios, seed_list, overrides, sweeps)
         plans = plan(jobs)
         steps = [p.steps for p in plans]
-        reused = 0 if force else sum(on_disk(j, p, out, record, animate) is not None for j, p in zip(jobs, plans))
+        reused = 0 if force else sum(on_disk(j, p, out, record, animate, figures) is not None for j, p in zip(jobs, plans))
         done = [0] * len(jobs)
         show = progress and sys.stderr.isatty()
         bar = Progress(
@@ -234,7 +238,7 @@ def sim_command(
                     view.set_progress(sum(done), sum(steps))
 
             measures = run_batch(
-                jobs, out, workers or 1, record, advance, view=view, animate=animate,
+                jobs, out, workers or 1, record, advance, view=view, animate=animate, figures=figures,
                 executor=executor, ray_address=ray_address, resume=not force, plans=plans,
             )
         rows = build_tables(measures)

@@ -23,7 +23,7 @@ from node.live_view import LiveView
 from sim.animation import FrameRecorder, frame_interval
 from sim.executors import Executor, PoolExecutor, RayExecutor, SerialExecutor
 from sim.measures import measure
-from sim.outputs import run_directory, write_run
+from sim.outputs import TIMELINE, run_directory, write_run
 from sim.resume import finished, forget, run_key, settings_digest
 from sim.runner import run
 from sim.scenario import load_scenario
@@ -79,10 +79,10 @@ class BatchStopped(RuntimeError):
 
 def execute(
     job: Job, out: Path, record: Path | None = None, on_step: Callable[[int], None] | None = None, view: LiveView | None = None,
-    animate: bool = False,
+    animate: bool = False, figures: bool = True,
 ) -> dict:
     """Run one job, write its files (its measures, keyed for resuming, last), return its measures; ``view``
-    shows it live, ``animate`` also writes the run's animation."""
+    shows it live, ``animate`` also writes the run's animation, ``figures`` its figures (``sim.outputs.write_run``)."""
     scenario = load_scenario(job.run_file, job.overrides)
     forget(run_directory(out, scenario.name, job.seed, job.sweep))
     frames = FrameRecorder(frame_interval(scenario.duration)) if animate else None
@@ -100,7 +100,7 @@ def execute(
     measures["run_key"] = run_key(settings_digest(scenario), job.seed)
     if job.sweep:
         measures["sweep"] = job.sweep
-    write_run(result, measures, out, frames.frames if frames is not None else None, job.sweep)
+    write_run(result, measures, out, frames.frames if frames is not None else None, job.sweep, figures)
     return measures
 
 
@@ -116,11 +116,15 @@ def plan(jobs: Sequence[Job]) -> list[Plan]:
     return [plans[key] for key in keys]
 
 
-def on_disk(job: Job, plan: Plan, out: Path, record: Path | None = None, animate: bool = False) -> dict | None:
+def on_disk(
+    job: Job, plan: Plan, out: Path, record: Path | None = None, animate: bool = False, figures: bool = True,
+) -> dict | None:
     """The measures of ``job``'s run if it is done in ``out`` with every file asked for, else None."""
     folder = run_directory(out, plan.scenario, job.seed, job.sweep)
     measures = finished(folder, run_key(plan.digest, job.seed))
     if animate and not (folder / "figures" / "animation.gif").exists():
+        return None
+    if figures and not (folder / TIMELINE).exists():
         return None
     if record is not None and not run_directory(record, plan.scenario, job.seed, job.sweep).is_dir():
         return None
@@ -143,6 +147,7 @@ def run_batch(
     view: LiveView | None = None,
     animate: bool = False,
     *,
+    figures: bool = True,
     executor: str = "local",
     ray_address: str | None = None,
     resume: bool = False,
@@ -156,7 +161,8 @@ def run_batch(
     process, reporting every few steps and showing live in ``view``; with more,
     or on Ray (``ray_address``, or a local Ray with ``workers`` CPUs), each job
     reports when it finishes (and ``view`` shows only that progress: worker
-    processes cannot hand it their maps). ``plans`` are ``plan(jobs)``, when
+    processes cannot hand it their maps). ``figures=False`` writes no run's
+    ``figures/`` (``sim.outputs.write_run``). ``plans`` are ``plan(jobs)``, when
     the caller has them already. Raises ``BatchStopped`` when an output cannot
     be written.
     """
@@ -168,14 +174,14 @@ def run_batch(
     results: list[dict | None] = [None] * len(jobs)
     todo = []
     for i, job in enumerate(jobs):
-        results[i] = on_disk(job, plans[i], out, record, animate) if resume else None
+        results[i] = on_disk(job, plans[i], out, record, animate, figures) if resume else None
         if results[i] is None:
             todo.append(i)
         elif on_progress is not None:
             on_progress(i, plans[i].steps)
     if not todo:
         return results  # type: ignore[return-value]
-    work = functools.partial(execute, out=out, record=record, animate=animate)
+    work = functools.partial(execute, out=out, record=record, animate=animate, figures=figures)
     pool = _executor(executor, work, workers, len(todo), ray_address, on_progress, view)
     attempts = dict.fromkeys(todo, 0)
     interrupted = False

@@ -37,6 +37,24 @@ def test_a_rerun_skips_the_done_runs_force_reruns_them_and_other_settings_are_ot
     assert other.exit_code == 0 and "already done" not in other.output
 
 
+def test_no_figures_writes_every_file_but_the_figures_and_a_rerun_asking_for_them_runs_again(tmp_path):
+    out = tmp_path / "out"
+    args = ["sim", str(tiny_run_file(tmp_path, steps=40)), "--seeds", "1", "--out", str(out)]
+    bare = runner.invoke(app, [*args, "--no-figures"])
+    assert bare.exit_code == 0, bare.output
+    run = out / "tiny" / "seed-1"
+    assert not (run / "figures").exists()
+    assert (run / "measures.json").exists() and (run / "truth.yaml").exists() and (run / "merged_local.yaml").exists()
+    assert {"map.yaml", "map.png", "trajectory.tum", "summary.json"} <= {p.name for p in (run / "rvr0").iterdir()}
+    tables = (out / "tables.json").read_text()
+    assert "already done" in runner.invoke(app, [*args, "--no-figures"]).output
+    full = runner.invoke(app, args)  # the figures are asked for now: the run is not done
+    assert full.exit_code == 0 and "already done" not in full.output
+    assert (run / "figures" / "timeline.png").exists() and (run / "figures" / "truth.png").exists()
+    assert (out / "tables.json").read_text() == tables  # the same run, with or without its figures
+    assert "already done" in runner.invoke(app, [*args, "--no-figures"]).output  # figures on disk do no harm
+
+
 def test_a_run_killed_mid_batch_is_run_again_and_the_finished_ones_are_not(tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-c", "from cli.app import app; app()", "sim", str(tiny_run_file(tmp_path, steps=300)), "--seeds", "1-3", "--out", str(out)]
