@@ -10,13 +10,16 @@ has moved an already rasterised keyframe by more than ``rebuild_tolerance``
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from common.types import Pose2
-from graphslam.slam import GraphSlam
 from occupancy.grid import GridConfig, OccupancyGrid
 from occupancy.map_image import MapImage
+
+if TYPE_CHECKING:
+    from node.swarm_node import PoseSource
 
 
 class LocalMapper:
@@ -28,8 +31,9 @@ class LocalMapper:
         self._inserted = np.zeros((0, 3))  # poses the grid's keyframes were cast from
         self.rebuilds = 0
 
-    def update(self, slam: GraphSlam) -> MapImage | None:
-        """The local map from ``slam``'s keyframes, or None before the first keyframe."""
+    def update(self, slam: PoseSource) -> MapImage | None:
+        """The local map from the keyframes of ``slam`` (a ``GraphSlam`` or a ``DeadReckoning``), or None
+        before the first keyframe."""
         poses = slam.keyframe_pose_array()  # every keyframe, at every refresh: no Pose2 each
         n = len(self._inserted)
         if n:
