@@ -32,6 +32,7 @@ from pathlib import Path
 from common.files import write_json
 from graphslam.trajectory import write_tum
 from node.outputs import write_robot
+from occupancy.map_image import MapImage
 from sim.animation import Frame, write_animation
 from sim.consensus import equal_merge
 from sim.figures import consensus_figure, global_figure
@@ -83,20 +84,27 @@ def write_run(
             folder / robot.name, robot.local_map, robot.global_map, robot.estimate.pairs(),
             {"protocol": robot.protocol, "slam": robot.slam},
         )
-        if figures and robot.global_map is not None:
-            global_figure(robot.global_map, folder / "figures" / f"{robot.name}_global.png", f"{robot.name} global map")
         write_tum(rdir / "truth.tum", robot.truth.pairs())
         write_tum(rdir / "odometry.tum", robot.odometry.pairs())
     local_maps = [m for m in (in_world_frame(r).local_map for r in result.robots) if m is not None]
     if local_maps:
         equal_merge(local_maps).save(folder / "merged_local.yaml")
-        if figures:
-            consensus_figure(local_maps, folder / "figures" / "merged_local.png", f"{result.scenario} seed {result.seed}: merge of the local maps")
     result.truth_map.save(folder / "truth.yaml")
     if figures:
-        write_map_figures(result, folder / "figures")
-        write_timeline(result, folder / TIMELINE)
+        _write_figures(result, local_maps, folder)
     if frames:
         write_animation(result, frames, folder / "figures" / "animation.gif")
     write_json(folder / "measures.json", measures)
     return folder
+
+
+def _write_figures(result: RunResult, local_maps: list[MapImage], folder: Path) -> None:
+    """The run's ``figures/*.png`` into its ``folder``, the timeline (``TIMELINE``) last."""
+    figures = folder / "figures"
+    for robot in result.robots:
+        if robot.global_map is not None:
+            global_figure(robot.global_map, figures / f"{robot.name}_global.png", f"{robot.name} global map")
+    if local_maps:
+        consensus_figure(local_maps, figures / "merged_local.png", f"{result.scenario} seed {result.seed}: merge of the local maps")
+    write_map_figures(result, figures)
+    write_timeline(result, folder / TIMELINE)
