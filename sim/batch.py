@@ -23,7 +23,7 @@ from node.live_view import LiveView
 from sim.animation import FrameRecorder, frame_interval
 from sim.executors import Executor, PoolExecutor, RayExecutor, SerialExecutor
 from sim.measures import measure
-from sim.outputs import TIMELINE, run_directory, write_run
+from sim.outputs import ANIMATION, TIMELINE, run_directory, write_run
 from sim.resume import finished, forget, run_key, settings_digest
 from sim.runner import run
 from sim.scenario import load_scenario
@@ -122,7 +122,7 @@ def on_disk(
     """The measures of ``job``'s run if it is done in ``out`` with every file asked for, else None."""
     folder = run_directory(out, plan.scenario, job.seed, job.sweep)
     measures = finished(folder, run_key(plan.digest, job.seed))
-    if animate and not (folder / "figures" / "animation.gif").exists():
+    if animate and not (folder / ANIMATION).exists():
         return None
     if figures and not (folder / TIMELINE).exists():
         return None

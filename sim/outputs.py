@@ -43,6 +43,8 @@ from sim.timeline import write_timeline
 
 #: the run's exchange timeline, the last figure written: its presence says the run's figures are there
 TIMELINE = Path("figures") / "timeline.png"
+#: the run's animation (``--animate``)
+ANIMATION = Path("figures") / "animation.gif"
 
 #: characters a label keeps; any other becomes "_" (and the label gets a hash)
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=,+-]")
@@ -93,7 +95,7 @@ def write_run(
     if figures:
         _write_figures(result, local_maps, folder)
     if frames:
-        write_animation(result, frames, folder / "figures" / "animation.gif")
+        write_animation(result, frames, folder / ANIMATION)
     write_json(folder / "measures.json", measures)
     return folder
 
