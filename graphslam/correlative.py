@@ -6,7 +6,9 @@ can be metres and tens of degrees off. Here every pose of a grid over the window
 likelihood of the scan's points in a likelihood field of the reference points
 (a Gaussian of the distance to the nearest reference point), as in Olson's
 real-time correlative scan matching. Per heading the translations are scored
-at once by OpenCV's ``matchTemplate`` of the rasterised scan against the field.
+at once: by OpenCV's ``matchTemplate`` of the rasterised scan against the field,
+or, when that raster is large against the scan's points and the window (a fine
+search), by looking the field up at every shift of every point.
 
 Besides the best pose, the search reports the best score found *away* from it
 (farther than ``exclusion``): a corridor, or a room with a twin, scores almost as
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from common.types import Pose2
 
@@ -62,13 +65,7 @@ def correlative_search(
         c, s = math.cos(theta), math.sin(theta)
         world = points @ np.array([[c, s], [-s, c]]) + (prior.x, prior.y)
         cells = np.floor((world - lo) / resolution).astype(int)
-        corner = cells.min(axis=0)
-        span = cells.max(axis=0) - corner + 1
-        template = np.zeros((span[1], span[0]), np.float32)
-        np.add.at(template, (cells[:, 1] - corner[1], cells[:, 0] - corner[0]), 1.0)
-        r0, c0 = corner[1] - w, corner[0] - w  # where the template's corner sits at the window's lowest shift
-        window = field[r0 : r0 + span[1] + 2 * w, c0 : c0 + span[0] + 2 * w]
-        scores[h] = cv2.matchTemplate(window, template, cv2.TM_CCORR) / len(points)
+        scores[h] = _correlate(field, cells, w) / len(points)
     best = np.unravel_index(int(np.argmax(scores)), scores.shape)
     h, r, c = (int(i) for i in best)
     dx, dy = (c - w) * resolution, (r - w) * resolution
@@ -80,6 +77,29 @@ def correlative_search(
     return CorrelativeMatch(
         Pose2(prior.x + dx, prior.y + dy, float(headings[h])), float(scores[best]), float(max(away.max(), 0.0))
     )
+
+
+def _correlate(field: np.ndarray, cells: np.ndarray, w: int) -> np.ndarray:
+    """The sums of ``field`` over ``cells`` (N×2: column, row) shifted by every (row, column) offset in
+    [-w, w]², as a (2w+1)×(2w+1) array; every shifted cell lies inside ``field``.
+
+    Two ways to the same sums, whichever is cheaper: few points and offsets against the scan's raster (a
+    fine resolution, a narrow window) look the field up at every offset of every point; otherwise OpenCV's
+    ``matchTemplate`` correlates the rasterised scan with the field, at a cost that grows with the raster.
+    """
+    corner = cells.min(axis=0)
+    span = cells.max(axis=0) - corner + 1
+    side = 2 * w + 1
+    # per cell of its window matchTemplate costs about 20 lookups, and a pass of lookups a fixed 70 000 or so
+    # (timed on the searches of the MIT log: docs/speed.md); either way gives the same sums
+    if len(cells) * side**2 + 70_000 <= 20 * (span[0] + 2 * w) * (span[1] + 2 * w):
+        patches = sliding_window_view(field, (side, side))  # patches[r, c]: the field from row r, column c on
+        return patches[cells[:, 1] - w, cells[:, 0] - w].sum(axis=0, dtype=np.float64)
+    template = np.zeros((span[1], span[0]), np.float32)
+    np.add.at(template, (cells[:, 1] - corner[1], cells[:, 0] - corner[0]), 1.0)
+    r0, c0 = corner[1] - w, corner[0] - w  # where the template's corner sits at the window's lowest shift
+    window = field[r0 : r0 + span[1] + 2 * w, c0 : c0 + span[0] + 2 * w]
+    return cv2.matchTemplate(window, template, cv2.TM_CCORR)
 
 
 def _likelihood_field(reference: np.ndarray, lo: np.ndarray, size: int, resolution: float, sigma: float) -> np.ndarray:

@@ -1,9 +1,10 @@
 import math
 
 import numpy as np
+import pytest
 
 from common.types import Pose2
-from graphslam.correlative import correlative_search
+from graphslam.correlative import _correlate, correlative_search
 from tests.synthetic import box, cast
 
 TRUE = Pose2(-1.0, 0.5, 0.3)
@@ -52,3 +53,19 @@ def test_a_room_with_a_distinct_box_is_not_ambiguous():
 
 def test_too_few_points_give_no_match():
     assert correlative_search(np.zeros((5, 2)), np.zeros((50, 2)), Pose2(0.0, 0.0, 0.0), 1.0, 0.1) is None
+
+
+@pytest.mark.parametrize(
+    "count, spread, w",
+    [(6, 80, 2), (400, 8, 5)],  # a few points over a wide raster: looked up; many in a small one: matchTemplate
+    ids=["lookup", "match-template"],
+)
+def test_both_ways_of_scoring_the_shifts_give_the_sums_of_the_field(count, spread, w):
+    rng = np.random.default_rng(3)
+    field = rng.random((spread + 2 * w + 10, spread + 2 * w + 10)).astype(np.float32)
+    cells = rng.integers(0, spread, (count, 2)) + w + 5  # column, row; every shift stays inside the field
+    expected = np.zeros((2 * w + 1, 2 * w + 1))
+    for dy in range(-w, w + 1):
+        for dx in range(-w, w + 1):
+            expected[dy + w, dx + w] = field[cells[:, 1] + dy, cells[:, 0] + dx].astype(float).sum()
+    np.testing.assert_allclose(_correlate(field, cells, w), expected, rtol=1e-5)
