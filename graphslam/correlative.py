@@ -79,6 +79,9 @@ def correlative_search(
     )
 
 
+_MAX_LOOKUPS = 4_000_000  # 16 MB of float32 patches: a ±0.5 m window at 5 cm holds 441 offsets, so 9000 points
+
+
 def _correlate(field: np.ndarray, cells: np.ndarray, w: int) -> np.ndarray:
     """The sums of ``field`` over ``cells`` (N×2: column, row) shifted by every (row, column) offset in
     [-w, w]², as a (2w+1)×(2w+1) array; every shifted cell lies inside ``field``.
@@ -90,9 +93,11 @@ def _correlate(field: np.ndarray, cells: np.ndarray, w: int) -> np.ndarray:
     corner = cells.min(axis=0)
     span = cells.max(axis=0) - corner + 1
     side = 2 * w + 1
+    lookups = len(cells) * side**2
     # per cell of its window matchTemplate costs about 20 lookups, and a pass of lookups a fixed 70 000 or so
-    # (timed on the searches of the MIT log: docs/speed.md); either way gives the same sums
-    if len(cells) * side**2 + 70_000 <= 20 * (span[0] + 2 * w) * (span[1] + 2 * w):
+    # (timed on the searches of the MIT log: docs/speed.md); either way gives the same sums. The lookups hold
+    # one float per lookup at once, so a wide window over a dense scan correlates instead.
+    if lookups <= _MAX_LOOKUPS and lookups + 70_000 <= 20 * (span[0] + 2 * w) * (span[1] + 2 * w):
         patches = sliding_window_view(field, (side, side))  # patches[r, c]: the field from row r, column c on
         return patches[cells[:, 1] - w, cells[:, 0] - w].sum(axis=0, dtype=np.float64)
     template = np.zeros((span[1], span[0]), np.float32)
