@@ -81,8 +81,16 @@ class Arena:
 
         Blocked when the disc would touch a wall at the end or its centre's path
         crosses one; otherwise the end is in the same free region as the start.
+        A point's distance to the walls changes no faster than the point moves, so
+        a path that ends ``radius`` clear of every wall after less than ``radius / 2``
+        stays at least ``radius / 2`` clear all along: only longer moves are checked
+        for a crossing (a simulated step moves a few centimetres).
         """
-        return (self.clearance(ends) < radius) | ~self.line_of_sight(starts, ends)
+        blocked = self.clearance(ends) < radius
+        far = ~blocked & (np.hypot(ends[:, 0] - starts[:, 0], ends[:, 1] - starts[:, 1]) >= radius / 2)
+        if far.any():
+            blocked[far] = ~self.line_of_sight(starts[far], ends[far])
+        return blocked
 
     def line_of_sight(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Whether no wall crosses the straight line between ``a[n]`` and ``b[n]``."""

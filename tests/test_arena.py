@@ -120,6 +120,19 @@ def test_free_space_clearance_and_line_of_sight():
     assert blocked.tolist() == [True, False]
 
 
+def test_a_move_is_blocked_exactly_when_it_ends_against_a_wall_or_crosses_one():
+    arena = Arena([SQUARE], [rectangle((0.0, 0.0), (0.02, 3.0))])  # a wall 2 cm thick across the room
+    rng = np.random.default_rng(5)
+    starts = rng.uniform(-1.8, 1.8, (4000, 2))
+    starts = starts[arena.clearance(starts) >= 0.1]
+    turn = rng.uniform(0.0, 2 * math.pi, len(starts))
+    ends = starts + rng.uniform(0.0, 0.4, len(starts))[:, None] * np.column_stack((np.cos(turn), np.sin(turn)))
+    expected = (arena.clearance(ends) < 0.1) | ~arena.line_of_sight(starts, ends)
+    crossing = ~arena.line_of_sight(starts, ends) & (arena.clearance(ends) >= 0.1)
+    assert crossing.sum() > 20  # moves that end clear on the wall's other side are among them
+    np.testing.assert_array_equal(arena.disc_move_blocked(starts, ends, 0.1), expected)
+
+
 def test_truth_map_has_free_inside_walls_and_unknown_outside():
     arena = Arena([SQUARE])
     truth = arena.truth_map(0.05)
