@@ -26,7 +26,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from worktree import CURRENT, checkout, require_imported_from
+from worktree import CURRENT, checkout, require_imported_from, round_order
 
 LOGS = ("mit-csail.clf", "intel-semisynth.clf")
 
@@ -65,7 +65,7 @@ def compare(rev: str, logs: list[Path], rounds: int) -> None:
         cpu: dict[str, dict[str, list[float]]] = {t: {log.name: [] for log in logs} for t in trees}
         same: dict[str, bool] = {}
         for r in range(rounds):
-            order = ("baseline", "current") if r % 2 == 0 else ("current", "baseline")
+            order = round_order(r)
             for log in logs:
                 runs = {tree: run(log, Path(tmp) / tree / log.name / str(r), trees[tree]) for tree in order}
                 for tree, s in runs.items():

@@ -43,7 +43,7 @@ from pathlib import Path
 from sim.batch import Job, parse_seeds, run_batch
 from sim.runner import run
 from sim.scenario import load_scenario
-from worktree import CURRENT, checkout, require_imported_from
+from worktree import CURRENT, checkout, require_imported_from, round_order
 
 SCENARIOS = tuple(f"thesis-{i}" for i in range(1, 7))
 BUDGET_S = 15 * 60
@@ -146,7 +146,7 @@ def compare(rev: str, subset: list[tuple[str, int]], steps: int, rounds: int) ->
         files: dict[str, dict[tuple[str, int], list[float]]] = {t: defaultdict(list) for t in trees}
         results: dict[str, dict] = {}
         for r in range(rounds):
-            order = ("baseline", "current") if r % 2 == 0 else ("current", "baseline")
+            order = round_order(r)
             for job in subset:
                 for tree in order:
                     results[tree] = _child_run(trees[tree], *job, steps)

@@ -26,6 +26,12 @@ def checkout(rev: str) -> Iterator[Path]:
             subprocess.run(["git", "-C", str(CURRENT), "worktree", "remove", "--force", str(tree)], check=False)
 
 
+def round_order(r: int) -> tuple[str, str]:
+    """The two trees of a compare mode in the order round ``r`` runs them: the baseline first in even
+    rounds, the current tree first in odd ones, so that the machine's load hits both alike."""
+    return ("baseline", "current") if r % 2 == 0 else ("current", "baseline")
+
+
 def require_imported_from(tree: Path, module_file: str) -> None:
     """Stop the benchmark unless a child's ``module_file`` lies in ``tree``: a child that imported the other
     tree (an editable install, its working directory) would measure the wrong code."""

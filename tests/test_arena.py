@@ -127,8 +127,9 @@ def test_a_move_is_blocked_exactly_when_it_ends_against_a_wall_or_crosses_one():
     starts = starts[arena.clearance(starts) >= 0.1]
     turn = rng.uniform(0.0, 2 * math.pi, len(starts))
     ends = starts + rng.uniform(0.0, 0.4, len(starts))[:, None] * np.column_stack((np.cos(turn), np.sin(turn)))
-    expected = (arena.clearance(ends) < 0.1) | ~arena.line_of_sight(starts, ends)
-    crossing = ~arena.line_of_sight(starts, ends) & (arena.clearance(ends) >= 0.1)
+    against, crossed = arena.clearance(ends) < 0.1, ~arena.line_of_sight(starts, ends)
+    expected = against | crossed
+    crossing = crossed & ~against
     assert crossing.sum() > 20  # moves that end clear on the wall's other side are among them
     np.testing.assert_array_equal(arena.disc_move_blocked(starts, ends, 0.1), expected)
 
