@@ -2,7 +2,7 @@
 
     python benchmarks/bench_accuracy.py [--data ../shared/data] [--runs 5] [--workers 2] [--logs NAME ...]
                                         [--set slam.KEY=VALUE ...] [--jitter 0.01] [--odometry log|truth]
-                                        [--compare REV] [--dispatch native v3]
+                                        [--scans log|recast] [--compare REV] [--dispatch native v3]
 
 Each log with ground truth runs ``--runs`` times, the known initial heading
 perturbed by -2, -1, 0, 1, 2 × 1 mrad (a chaotic engine turns such a change into
@@ -23,6 +23,11 @@ share of returns more than one cell from any wall of their own map (≤ 10 m),
 at each odometry stamp): what is left of the ATE then comes from the scans, the
 engine's use of them and the reference's own disagreement with them, not from
 the wheels. It is a ceiling for the engine on that log, not a result.
+
+``--scans recast`` runs every log with ground truth on its recast copy instead
+(``benchmarks/recast.py``, written into ``out/recast``): each scan cast anew at its
+reference pose, so that scans and reference agree and what is left of the ATE is the
+engine's own error, with the log's odometry.
 
 ``--compare REV`` runs the same jobs in REV's tree too (a temporary git
 worktree) and prints both tables and the change of each median and worst: the
@@ -54,7 +59,7 @@ import statistics
 import subprocess
 import sys
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import ExitStack
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -64,6 +69,7 @@ from threadpoolctl import threadpool_info
 
 from common.settings import deep_merge, parse_overrides
 from node.config import MapConfig
+from recast import ground_truth, recast
 from worktree import CURRENT, checkout, require_imported_from
 
 LOGS = (
@@ -167,10 +173,6 @@ def jittered(slam: dict, fraction: float, rng: np.random.Generator) -> dict:
         elif isinstance(value, float):
             out[key] = value * (1.0 + fraction * rng.uniform(-1.0, 1.0))
     return out
-
-
-def ground_truth(log: Path) -> Path:
-    return Path(str(log).removesuffix(".gz").removesuffix(".clf") + ".gt.tum")
 
 
 #: numeric code paths a run's process can be held to, by environment variables: the same code and log score
@@ -334,6 +336,9 @@ def main() -> None:
     parser.add_argument("--jitter", type=float, default=0.0, help="scale each continuous slam setting by 1 ± this, per run")
     parser.add_argument("--odometry", choices=("log", "truth"), default="log",
                         help="truth: the ground truth as odometry, the engine's ceiling (logs without ground truth are skipped)")
+    parser.add_argument("--scans", choices=("log", "recast"), default="log",
+                        help="recast: each scan cast anew at its reference pose, so scans and reference agree "
+                        "(benchmarks/recast.py; logs without ground truth are skipped)")
     parser.add_argument("--compare", metavar="REV", help="also run every job in REV's tree (a temporary git worktree)")
     parser.add_argument("--dispatch", nargs="+", choices=list(DISPATCH), default=["native"],
                         help="run every job under each of these numeric code paths (v3: as without AVX-512)")
@@ -341,7 +346,13 @@ def main() -> None:
     signal.signal(signal.SIGTERM, lambda signum, _: sys.exit(128 + signum))  # a kill cleans up as Ctrl-C does
     overrides = parse_overrides(args.overrides)
     offsets = [1e-3 * (k - (args.runs - 1) / 2) for k in range(args.runs)]
-    names = [n for n in args.logs if (args.data / n).exists() and (args.odometry == "log" or ground_truth(args.data / n).exists())]
+    needs_truth = args.odometry == "truth" or args.scans == "recast"
+    names = [n for n in args.logs if (args.data / n).exists() and (not needs_truth or ground_truth(args.data / n).exists())]
+    if args.scans == "recast":
+        recast_dir = Path("out/recast").resolve()
+        with ProcessPoolExecutor(args.workers) as pool:
+            logs = list(pool.map(recast, [args.data / n for n in names], [recast_dir] * len(names)))
+        args.data, names = recast_dir, [log.name for log in logs]
     settings = [overrides] * len(offsets)
     if args.jitter:
         slam = MapConfig.model_validate(overrides).slam.model_dump()
@@ -378,6 +389,8 @@ def main() -> None:
         print(f"every continuous slam setting scaled by its own factor in 1 ± {args.jitter:g} per run (not the unperturbed one)")
     if args.odometry == "truth":
         print("odometry: the ground truth (a ceiling, not a result)")
+    if args.scans == "recast":
+        print(f"scans: cast anew at the reference poses (benchmarks/recast.py, in {args.data})")
     if args.dispatch != ["native"]:
         print(f"each run under the numeric code paths {', '.join(args.dispatch)} (cells over all of them)")
     print(f"{len(offsets) * len(args.dispatch)} runs per log, initial heading offsets "
