@@ -31,8 +31,8 @@ import numpy as np
 
 from common.types import Odometry, Pose2, Scan
 from graphslam.odometry import OdometryBuffer
-from graphslam.readers import open_log
-from graphslam.trajectory import read_tum
+from graphslam.readers import LogError, open_log
+from graphslam.trajectory import TrajectoryError, read_tum
 from occupancy.grid import GridConfig, OccupancyGrid
 from occupancy.map_image import OCCUPIED, MapImage
 from sim.record import carmen_odom, carmen_rawlaser
@@ -49,8 +49,11 @@ def ground_truth(log: Path) -> Path:
 
 
 def reference_poses(gt: Path, stamps: list[float]) -> list[Pose2]:
-    """The reference interpolated at ``stamps``."""
+    """The reference interpolated at ``stamps``, which must lie within its span."""
     reference = read_tum(gt)
+    outside = sum(not reference.stamps[0] - 1e-6 <= s <= reference.stamps[-1] + 1e-6 for s in stamps)
+    if outside:
+        raise ValueError(f"{gt.name}: {outside} of {len(stamps)} scans lie outside the reference's time span")
     buffer = OdometryBuffer(max_samples=len(reference.stamps) + 1)
     for stamp, pose in reference.pairs():
         buffer.add(Odometry(stamp, pose))
@@ -147,7 +150,10 @@ def main() -> None:
     args = parser.parse_args()
     if not ground_truth(args.log).exists():
         raise SystemExit(f"{args.log}: no reference {ground_truth(args.log).name} beside it")
-    print(recast(args.log, args.out, args.resolution, args.sigma, args.seed))
+    try:
+        print(recast(args.log, args.out, args.resolution, args.sigma, args.seed))
+    except (LogError, TrajectoryError, ValueError) as exc:
+        raise SystemExit(f"recast: {exc}") from None
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from benchmarks.recast import cast, recast
 from common.raycast import Fan, Occluders, cast_fans
@@ -47,6 +48,13 @@ def test_a_recast_log_keeps_the_odometry_and_puts_the_scans_at_the_reference(tmp
     log = tmp_path / "room.clf"
     log.write_text("\n".join(lines) + "\n")
     write_tum(tmp_path / "room.gt.tum", [(1000.0 + 0.5 * k, p) for k, p in enumerate(truth)])
+
+    short = tmp_path / "short"  # a reference that ends before the log does is refused, not extrapolated
+    short.mkdir()
+    (short / "room.clf").write_text(log.read_text())
+    write_tum(short / "room.gt.tum", [(1000.0 + 0.5 * k, p) for k, p in enumerate(truth[:10])])
+    with pytest.raises(ValueError, match="10 of 20 scans lie outside"):
+        recast(short / "room.clf", tmp_path / "nowhere")
 
     out = recast(log, tmp_path / "recast", sigma=0.005)
     assert (tmp_path / "recast" / "room.gt.tum").read_text() == (tmp_path / "room.gt.tum").read_text()
