@@ -60,6 +60,16 @@ def reference_poses(gt: Path, stamps: list[float]) -> list[Pose2]:
     return [buffer.pose_at(s) for s in stamps]
 
 
+def dominant_direction(poses: list[Pose2]) -> float:
+    """The direction (modulo 90 degrees) the path between ``poses`` mostly follows, weighted by length: in a
+    building, that of its corridors and walls."""
+    xy = np.array([(p.x, p.y) for p in poses]).reshape(-1, 2)
+    step = np.diff(xy, axis=0)
+    weights = np.hypot(step[:, 0], step[:, 1])
+    angle = np.arctan2(step[:, 1], step[:, 0])
+    return float(np.angle(np.sum(weights * np.exp(4j * angle)))) / 4.0
+
+
 def draw_map(scans: list[Scan], poses: list[Pose2], resolution: float) -> MapImage:
     """The trinary occupancy map of ``scans`` at ``poses``."""
     grid = OccupancyGrid(GridConfig(resolution=resolution, max_usable_range=MAX_RANGE))
@@ -116,6 +126,11 @@ def recast(log: Path, out_dir: Path, resolution: float = 0.05, sigma: float = 0.
     items = list(open_log(log))
     scans = [item for item in items if isinstance(item, Scan)]
     poses = reference_poses(gt, [scan.stamp for scan in scans])
+    # the map is drawn in a frame whose axes follow the building's: a wall at a small angle to the cells
+    # would become a staircase, whose steps (every 0.5 m for 5 cm cells at 5 degrees) are a texture along
+    # the wall that the real wall lacks, and which aliases matches along a corridor
+    turn = Pose2(0.0, 0.0, -dominant_direction(poses))
+    poses = [turn.compose(p) for p in poses]
     image = draw_map(scans, poses, resolution)
     rng = np.random.default_rng(seed)
     out_dir.mkdir(parents=True, exist_ok=True)
