@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks.recast import cast, recast
+from benchmarks.recast import cast, dominant_direction, recast
 from common.raycast import Fan, Occluders, cast_fans
 from common.types import Odometry, Pose2, Scan
 from graphslam.readers import open_log
@@ -71,3 +71,14 @@ def test_a_recast_log_keeps_the_odometry_and_puts_the_scans_at_the_reference(tmp
         to_wall = np.min(np.abs(np.column_stack((world[:, 0] - 2.0, world[:, 0] + 2.0, world[:, 1] - 2.0, world[:, 1] + 2.0))), axis=1)
         # one 5 cm cell of the drawn wall and the range noise: the wall is where the reference says
         assert np.percentile(to_wall, 95) < 0.06
+
+
+def test_the_map_is_drawn_along_the_direction_the_path_mostly_follows():
+    turn = math.radians(30.0)
+    # a rectangle's sides, walked at 30 degrees, and a short diagonal step that must not outweigh them
+    corners = [(0.0, 0.0), (10.0, 0.0), (10.0, 4.0), (0.0, 4.0), (0.0, 0.0), (0.5, 0.5)]
+    poses = [Pose2(0.0, 0.0, turn).compose(Pose2(x, y, 0.0)) for x, y in corners]
+    assert dominant_direction(poses) == pytest.approx(turn, abs=0.05)
+    # directions are taken modulo 90 degrees: the same rectangle walked at 120 degrees
+    poses = [Pose2(0.0, 0.0, turn + math.pi / 2).compose(Pose2(x, y, 0.0)) for x, y in corners]
+    assert dominant_direction(poses) == pytest.approx(turn, abs=0.05)
