@@ -25,9 +25,9 @@ engine's use of them and the reference's own disagreement with them, not from
 the wheels. It is a ceiling for the engine on that log, not a result.
 
 ``--scans recast`` runs every log with ground truth on its recast copy instead
-(``benchmarks/recast.py``, written into ``out/recast``): each scan cast anew at its
-reference pose, so that scans and reference agree and what is left of the ATE is the
-engine's own error, with the log's odometry.
+(``benchmarks/recast.py``, written into ``out/recast`` and kept there for the next
+run): each scan cast anew at its reference pose, so that scans and reference agree and
+what is left of the ATE is the engine's own error, with the log's odometry.
 
 ``--compare REV`` runs the same jobs in REV's tree too (a temporary git
 worktree) and prints both tables and the change of each median and worst: the

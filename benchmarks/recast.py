@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import argparse
 import gzip
+import hashlib
 import math
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -121,8 +123,20 @@ def _entry(origin: float, low: np.ndarray, size: float, direction: np.ndarray) -
 
 
 def recast(log: Path, out_dir: Path, resolution: float = 0.05, sigma: float = 0.01, seed: int = 0) -> Path:
-    """Write the recast copy of ``log`` (and its reference) into ``out_dir``; returns the log's path."""
+    """Write the recast copy of ``log`` (and its reference) into ``out_dir``; returns the log's path.
+
+    A copy made before from the same log and reference, with the same settings and this same ``recast.py``,
+    is kept: its first line says what it was made from. A new copy replaces the old one only once written."""
     gt = ground_truth(log)
+    name = log.name.removesuffix(".gz").removesuffix(".clf")
+    target = out_dir / f"{name}.clf.gz"
+    made_from = ", ".join(
+        [f"{p.name} {p.stat().st_size} B {p.stat().st_mtime_ns} ns" for p in (log, gt)]
+        + [f"{resolution} m cells, {sigma} m noise, seed {seed}", hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]]
+    )
+    header = f"# scans cast at the reference poses by benchmarks/recast.py from {made_from}"
+    if _first_line(target) == header and (out_dir / gt.name).exists():
+        return target
     items = list(open_log(log))
     scans = [item for item in items if isinstance(item, Scan)]
     poses = reference_poses(gt, [scan.stamp for scan in scans])
@@ -134,14 +148,22 @@ def recast(log: Path, out_dir: Path, resolution: float = 0.05, sigma: float = 0.
     image = draw_map(scans, poses, resolution)
     rng = np.random.default_rng(seed)
     out_dir.mkdir(parents=True, exist_ok=True)
-    name = log.name.removesuffix(".gz").removesuffix(".clf")
-    target = out_dir / f"{name}.clf.gz"
-    with gzip.open(target, "wt") as f:
-        f.write(f"# {log.name}: scans cast at the reference poses ({resolution} m cells, {sigma} m noise, seed {seed})\n")
+    shutil.copyfile(gt, out_dir / gt.name)
+    partial = target.with_name(f".{target.name}.{os.getpid()}")  # never a half-written copy under the name
+    with gzip.open(partial, "wt") as f:
+        f.write(header + "\n")
         for line in _lines(items, iter(poses), image, rng, sigma):
             f.write(line + "\n")
-    shutil.copyfile(gt, out_dir / gt.name)
+    os.replace(partial, target)
     return target
+
+
+def _first_line(path: Path) -> str | None:
+    try:
+        with gzip.open(path, "rt") as f:
+            return f.readline().rstrip("\n")
+    except (OSError, EOFError):
+        return None
 
 
 def _lines(items: list, poses: Iterator[Pose2], image: MapImage, rng: np.random.Generator, sigma: float) -> Iterator[str]:

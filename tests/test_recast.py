@@ -57,6 +57,10 @@ def test_a_recast_log_keeps_the_odometry_and_puts_the_scans_at_the_reference(tmp
         recast(short / "room.clf", tmp_path / "nowhere")
 
     out = recast(log, tmp_path / "recast", sigma=0.005)
+    made = out.stat().st_mtime_ns
+    assert recast(log, tmp_path / "recast", sigma=0.005) == out and out.stat().st_mtime_ns == made  # kept
+    assert recast(log, tmp_path / "recast", sigma=0.02).stat().st_mtime_ns != made  # other settings: made anew
+    recast(log, tmp_path / "recast", sigma=0.005)
     assert (tmp_path / "recast" / "room.gt.tum").read_text() == (tmp_path / "room.gt.tum").read_text()
     before, after = list(open_log(log)), list(open_log(out))
     assert [type(i) for i in after] == [type(i) for i in before]
