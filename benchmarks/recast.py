@@ -46,8 +46,13 @@ maps use no return beyond 30 m by default."""
 _CHUNK = 4.0  # metres of a beam sampled at a time: most beams indoors end within the first chunk
 
 
+def _stem(log: Path) -> str:
+    """``log``'s path without ``.clf`` or ``.clf.gz``."""
+    return str(log).removesuffix(".gz").removesuffix(".clf")
+
+
 def ground_truth(log: Path) -> Path:
-    return Path(str(log).removesuffix(".gz").removesuffix(".clf") + ".gt.tum")
+    return Path(_stem(log) + ".gt.tum")
 
 
 def reference_poses(gt: Path, stamps: list[float]) -> list[Pose2]:
@@ -80,14 +85,24 @@ def draw_map(scans: list[Scan], poses: list[Pose2], resolution: float) -> MapIma
     return grid.to_map_image()
 
 
-def cast(image: MapImage, pose: Pose2, angles: np.ndarray, max_range: float = MAX_RANGE) -> np.ndarray:
-    """Range of each beam (bearings ``angles`` in the sensor frame) from ``pose`` to where it first enters an
-    occupied cell of ``image``; ``inf`` when it meets none within ``max_range``.
+class Caster:
+    """Beams cast into ``image``, whose occupied cells are found once (a campus-sized map takes 8 ms)."""
 
-    Each beam is sampled every quarter cell; the first occupied sample's cell is then entered exactly
-    (the slab test of its square), so a wall is at the same place from every pose.
-    """
-    occupied = image.pixels == OCCUPIED
+    def __init__(self, image: MapImage) -> None:
+        self.image = image
+        self._occupied = image.pixels == OCCUPIED
+
+    def cast(self, pose: Pose2, angles: np.ndarray, max_range: float = MAX_RANGE) -> np.ndarray:
+        """Range of each beam (bearings ``angles`` in the sensor frame) from ``pose`` to where it first enters
+        an occupied cell; ``inf`` when it meets none within ``max_range``.
+
+        Each beam is sampled every quarter cell; the first occupied sample's cell is then entered exactly
+        (the slab test of its square), so a wall is at the same place from every pose.
+        """
+        return _cast(self.image, self._occupied, pose, angles, max_range)
+
+
+def _cast(image: MapImage, occupied: np.ndarray, pose: Pose2, angles: np.ndarray, max_range: float) -> np.ndarray:
     res = image.resolution
     step = res / 4.0
     bearing = pose.theta + np.asarray(angles, dtype=float)
@@ -128,8 +143,7 @@ def recast(log: Path, out_dir: Path, resolution: float = 0.05, sigma: float = 0.
     A copy made before from the same log and reference, with the same settings and this same ``recast.py``,
     is kept: its first line says what it was made from. A new copy replaces the old one only once written."""
     gt = ground_truth(log)
-    name = log.name.removesuffix(".gz").removesuffix(".clf")
-    target = out_dir / f"{name}.clf.gz"
+    target = out_dir / f"{Path(_stem(log)).name}.clf.gz"
     made_from = ", ".join(
         [f"{p.name} {p.stat().st_size} B {p.stat().st_mtime_ns} ns" for p in (log, gt)]
         + [f"{resolution} m cells, {sigma} m noise, seed {seed}", hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]]
@@ -152,7 +166,7 @@ def recast(log: Path, out_dir: Path, resolution: float = 0.05, sigma: float = 0.
     partial = target.with_name(f".{target.name}.{os.getpid()}")  # never a half-written copy under the name
     with gzip.open(partial, "wt") as f:
         f.write(header + "\n")
-        for line in _lines(items, iter(poses), image, rng, sigma):
+        for line in _lines(items, iter(poses), Caster(image), rng, sigma):
             f.write(line + "\n")
     os.replace(partial, target)
     return target
@@ -166,12 +180,12 @@ def _first_line(path: Path) -> str | None:
         return None
 
 
-def _lines(items: list, poses: Iterator[Pose2], image: MapImage, rng: np.random.Generator, sigma: float) -> Iterator[str]:
+def _lines(items: list, poses: Iterator[Pose2], caster: Caster, rng: np.random.Generator, sigma: float) -> Iterator[str]:
     for item in items:
         if isinstance(item, Odometry):
             yield carmen_odom(item)
             continue
-        ranges = cast(image, next(poses), item.angles, min(MAX_RANGE, item.range_max))
+        ranges = caster.cast(next(poses), item.angles, min(MAX_RANGE, item.range_max))
         ranges = ranges + rng.normal(0.0, sigma, len(ranges))
         ranges[~(ranges >= item.range_min)] = np.inf  # too near, or no return (inf stays inf)
         yield carmen_rawlaser(Scan(item.stamp, ranges, item.angle_min, item.angle_increment, item.range_min, item.range_max))

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks.recast import cast, dominant_direction, recast
+from benchmarks.recast import Caster, dominant_direction, recast
 from common.raycast import Fan, Occluders, cast_fans
 from common.types import Odometry, Pose2, Scan
 from graphslam.readers import open_log
@@ -20,13 +20,14 @@ def test_a_beam_returns_where_it_enters_the_first_occupied_cell():
     image = MapImage.blank(-2.0, -2.0, 2.0, 2.0, 0.05, FREE)
     row, col = image.world_to_cell(1.02, 0.0)
     image.pixels[:, col] = OCCUPIED  # a wall filling x in [1.00, 1.05)
+    caster = Caster(image)
     angles = np.array([0.0, 0.3, -0.6, math.pi])
     expected = [1.0, 1.0 / math.cos(0.3), 1.0 / math.cos(0.6), math.inf]
-    assert np.allclose(cast(image, Pose2(0.0, 0.0, 0.0), angles), expected, rtol=0, atol=1e-9)
+    assert np.allclose(caster.cast(Pose2(0.0, 0.0, 0.0), angles), expected, rtol=0, atol=1e-9)
     # the same beams from a robot turned by 90 degrees
-    turned = cast(image, Pose2(0.0, 0.0, math.pi / 2), angles - math.pi / 2)
+    turned = caster.cast(Pose2(0.0, 0.0, math.pi / 2), angles - math.pi / 2)
     assert np.allclose(turned, expected, rtol=0, atol=1e-9)
-    assert np.isinf(cast(image, Pose2(0.0, 0.0, 0.0), np.array([0.0]), max_range=0.9)).all()
+    assert np.isinf(caster.cast(Pose2(0.0, 0.0, 0.0), np.array([0.0]), max_range=0.9)).all()
 
 
 ROOM = np.array([[-2.0, -2.0, 2.0, -2.0], [2.0, -2.0, 2.0, 2.0], [2.0, 2.0, -2.0, 2.0], [-2.0, 2.0, -2.0, -2.0]])
@@ -60,7 +61,7 @@ def test_a_recast_log_keeps_the_odometry_and_puts_the_scans_at_the_reference(tmp
     made = out.stat().st_mtime_ns
     assert recast(log, tmp_path / "recast", sigma=0.005) == out and out.stat().st_mtime_ns == made  # kept
     assert recast(log, tmp_path / "recast", sigma=0.02).stat().st_mtime_ns != made  # other settings: made anew
-    recast(log, tmp_path / "recast", sigma=0.005)
+    recast(log, tmp_path / "recast", sigma=0.005)  # back to the copy the checks below are for
     assert (tmp_path / "recast" / "room.gt.tum").read_text() == (tmp_path / "room.gt.tum").read_text()
     before, after = list(open_log(log)), list(open_log(out))
     assert [type(i) for i in after] == [type(i) for i in before]
