@@ -66,6 +66,9 @@ class DeadReckoning:
     def pose(self) -> Pose2:
         return self._trajectory[-1][1] if self._trajectory else self.initial_pose
 
+    def keyframe_pose(self, k: int) -> Pose2:
+        return self._kf_poses[k]
+
     def keyframe_poses(self) -> list[Pose2]:
         return list(self._kf_poses)
 

@@ -137,7 +137,7 @@ class GraphSlam:
             return self.pose
 
         last = self.keyframes[-1]
-        anchor = self._kf_pose(-1)
+        anchor = self.keyframe_pose(-1)
         wheels = odom is not None and last.odometry is not None
         guess = anchor.compose(last.odometry.between(odom)) if wheels else self._last_pose.compose(self._velocity)
         if wheels and not fc.register_every_scan and not fc.keyframe_due(anchor.between(guess)):
@@ -225,7 +225,7 @@ class GraphSlam:
         graph.update(self.config.backend.loop_closure_iterations if closed else 1)
         self._kf = graph.pose_array()
         self._scans.append((scan.stamp, k, Pose2(0.0, 0.0, 0.0)))
-        self._last_pose = self._kf_pose(-1)
+        self._last_pose = self.keyframe_pose(-1)
         self._update_local_map(kf, rebuild=closed)
 
     def _close_loops(self, k: int, points: np.ndarray) -> bool:
@@ -244,7 +244,7 @@ class GraphSlam:
     def _add_loop_closures(self, closures: list[LoopClosure]) -> None:
         for c in closures:
             self._graph.add_loop_closure(
-                c.candidate, c.keyframe, self._kf_pose(c.candidate).between(c.alignment.pose), c.alignment.information
+                c.candidate, c.keyframe, self.keyframe_pose(c.candidate).between(c.alignment.pose), c.alignment.information
             )
             self.loop_closures.append((c.candidate, c.keyframe))
 
@@ -289,14 +289,15 @@ class GraphSlam:
             batch, seeded = [], False  # one add of the keyframes in order is the same as one add each
             for kf in self.keyframes[start:]:
                 if kf.in_local_map or not seeded:
-                    batch.append(self._kf_pose(kf.index).transform_points(kf.points))
+                    batch.append(self.keyframe_pose(kf.index).transform_points(kf.points))
                     seeded = seeded or len(kf.points) > 0
             self._local_map.add(np.vstack(batch))
         elif keyframe.in_local_map or self._local_map.empty():
-            self._local_map.add(self._kf_pose(-1).transform_points(keyframe.points))
+            self._local_map.add(self.keyframe_pose(-1).transform_points(keyframe.points))
 
     # --- output -------------------------------------------------------------
-    def _kf_pose(self, k: int) -> Pose2:
+    def keyframe_pose(self, k: int) -> Pose2:
+        """Keyframe ``k``'s current estimate."""
         x, y, theta = self._kf[k]
         return Pose2(float(x), float(y), float(theta))
 
@@ -305,7 +306,7 @@ class GraphSlam:
         if not self._scans:
             return self.initial_pose
         _, k, motion = self._scans[-1]
-        return self._kf_pose(k).compose(motion)
+        return self.keyframe_pose(k).compose(motion)
 
     def keyframe_poses(self) -> list[Pose2]:
         return [Pose2(*row) for row in self._kf.tolist()]

@@ -8,7 +8,7 @@ none repeats a setting or gives it another default.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -35,6 +35,11 @@ class SwarmSection(BaseModel):
         0.0, ge=0, description="least time between two map messages of this robot [s]; 0 = every perception"
     )
     slam_every: int = Field(1, ge=1, description="feed every n-th scan to the pose source (the others are dropped)")
+    map_scan_spacing: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] | None = Field(
+        None, description="the local map is drawn from every SLAM scan that lies this far [m, rad] from the last one "
+        "drawn, keyframe or not, each moving with its keyframe's estimate, so keyframes can be sparser than the map "
+        "needs scans (None: from the keyframes' scans)"
+    )
 
 
 class NodeConfig(BaseModel):

@@ -44,6 +44,8 @@ class PoseSource(Protocol):
 
     def add_scan(self, scan: Scan) -> Pose2 | None: ...
 
+    def keyframe_pose(self, k: int) -> Pose2: ...
+
     def keyframe_poses(self) -> list[Pose2]: ...
 
     def keyframe_pose_array(self) -> np.ndarray: ...
@@ -70,7 +72,7 @@ class SwarmNode:
             GraphSlam(config.slam, initial_pose) if source == "slam" else DeadReckoning(config.slam.frontend, initial_pose)
         )
         # with SLAM off there is no local map: the robot only shares its pose and relays
-        self._mapper = LocalMapper(config.grid) if source != "off" else None
+        self._mapper = LocalMapper(config.grid, config.swarm.map_scan_spacing) if source != "off" else None
         self._agent = SwarmAgent(robot_id, config.protocol, transport, config.grid.resolution, clock)
         self._scans = 0
         self._last_publish: float | None = None
@@ -128,6 +130,7 @@ class SwarmNode:
         summary = {"pose_source": self.config.swarm.pose_source, **self._source.summary()}
         if self._mapper is not None:
             summary["local_map_rebuilds"] = self._mapper.rebuilds
+            summary["local_map_scans_between_keyframes"] = self._mapper.scans_between
         return summary
 
     # --- input ----------------------------------------------------------------------
@@ -148,6 +151,8 @@ class SwarmNode:
         if pose is None:
             return None
         self._anchor = (pose, self._last_odometry)
+        if self._mapper is not None:
+            self._mapper.add_scan(self._source, scan, pose)
         self._agent.set_pose(scan.stamp, pose.x, pose.y, pose.theta)
         if self._agent.local_map_due(scan.stamp):
             self.refresh_local_map(scan.stamp)
