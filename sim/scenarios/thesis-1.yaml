@@ -59,7 +59,10 @@ slam:                      # ICP input thinned and loop closures sampled for spe
     max_range: 8.0           # ICP uses returns up to 8 m (the lidar reaches 10 m): the 5.9 m passage of thesis-4/5
                              # needs its far ends, or scan matching slides along it (4 m: ATE 0.03 m in thesis-4)
     register_every_scan: false  # a scan is matched only when the wheels say it is a keyframe (Gmapping's linearUpdate /
-                             # angularUpdate): two in three SLAM scans lie between keyframes (docs/speed.md)
+                             # angularUpdate): most SLAM scans lie between keyframes (docs/speed.md)
+    keyframe_distance: 0.5   # a keyframe every 0.5 m (default 0.25) and every second scan of a turn in place
+    keyframe_rotation: 1.0   # (2 Hz SLAM at pi/2 rad/s: 0.79 rad a scan; default 0.25): half the keyframes, the same
+                             # SLAM ATE; the local map keeps its density through swarm.map_scan_spacing (docs/speed.md)
     registration:
       scan_voxel_size: 0.1   # query scan down-sampled to 10 cm (default 5 cm)
       max_points_per_voxel: 3  # local-map points per 10 cm voxel (default 10)
@@ -84,3 +87,7 @@ swarm:                     # each robot's pipeline (node.config.SwarmSection)
   publish_interval: 20.0   # least time between two map messages of a robot (s); gives received counts of
                            # the order of the thesis' Table 4.1 (docs/thesis-comparison.md)
   slam_every: 5            # SLAM takes every 5th sweep: 10 Hz lidar -> 2 Hz SLAM and pose topic
+  map_scan_spacing: [0.25, 0.25]  # the local map draws a SLAM scan every 0.25 m or 0.25 rad, keyframe or not, as
+                           # it drew the keyframes before they were sparser: the thesis' 0.4 m usable range leaves
+                           # gaps between scans farther apart, and the lidar's dead sector turns with the robot,
+                           # so a turn's scans fill in what the others miss
