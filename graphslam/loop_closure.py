@@ -86,7 +86,10 @@ class LoopClosureConfig(BaseModel):
     search_every: int = Field(3, ge=1, description="keyframes between two correlative searches")
     min_score: float = Field(0.5, ge=0, le=1, description="mean point likelihood a correlative match needs")
     max_ambiguity: float = Field(0.85, gt=0, le=1, description="best score away from the peak over the peak's, at most")
-    confirm_within: int = Field(8, ge=1, description="keyframes in which a searched closure must be confirmed")
+    confirm_within: int = Field(
+        16, ge=1, description="keyframes in which a searched closure must be confirmed: about five searches at "
+        "`search_every` 3, where a corridor's ambiguity test refuses many"
+    )
     confirm_tolerance: tuple[float, float] = Field((0.3, 0.05), description="agreement of two world corrections [m, rad]")
     place_recognition: PlaceRecognitionConfig = Field(default_factory=PlaceRecognitionConfig)
     registration: RegistrationConfig = Field(
