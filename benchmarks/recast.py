@@ -99,35 +99,32 @@ class Caster:
         Each beam is sampled every quarter cell; the first occupied sample's cell is then entered exactly
         (the slab test of its square), so a wall is at the same place from every pose.
         """
-        return _cast(self.image, self._occupied, pose, angles, max_range)
-
-
-def _cast(image: MapImage, occupied: np.ndarray, pose: Pose2, angles: np.ndarray, max_range: float) -> np.ndarray:
-    res = image.resolution
-    step = res / 4.0
-    bearing = pose.theta + np.asarray(angles, dtype=float)
-    dx, dy = np.cos(bearing), np.sin(bearing)
-    ranges = np.full(len(bearing), np.inf)
-    todo = np.arange(len(bearing))
-    start = 0.0
-    while len(todo) and start + step <= max_range:
-        s = np.arange(start + step, min(start + _CHUNK, max_range) + 1e-9, step)
-        xs = pose.x + dx[todo, None] * s[None, :]
-        ys = pose.y + dy[todo, None] * s[None, :]
-        row, col = image.world_to_cell(xs, ys)
-        inside = (row >= 0) & (row < image.height) & (col >= 0) & (col < image.width)
-        hit = inside & occupied[np.clip(row, 0, image.height - 1), np.clip(col, 0, image.width - 1)]
-        found = hit.any(axis=1)
-        first = hit.argmax(axis=1)[found]
-        beams = todo[found]
-        r, c = row[found, first], col[found, first]
-        x0 = image.origin_x + c * res
-        y0 = image.origin_y + (image.height - 1 - r) * res
-        ranges[beams] = np.maximum(_entry(pose.x, x0, res, dx[beams]), _entry(pose.y, y0, res, dy[beams]))
-        todo = todo[~found]
-        start = s[-1]
-    ranges[ranges > max_range] = np.inf
-    return ranges
+        image, occupied = self.image, self._occupied
+        res = image.resolution
+        step = res / 4.0
+        bearing = pose.theta + np.asarray(angles, dtype=float)
+        dx, dy = np.cos(bearing), np.sin(bearing)
+        ranges = np.full(len(bearing), np.inf)
+        todo = np.arange(len(bearing))
+        start = 0.0
+        while len(todo) and start + step <= max_range:
+            s = np.arange(start + step, min(start + _CHUNK, max_range) + 1e-9, step)
+            xs = pose.x + dx[todo, None] * s[None, :]
+            ys = pose.y + dy[todo, None] * s[None, :]
+            row, col = image.world_to_cell(xs, ys)
+            inside = (row >= 0) & (row < image.height) & (col >= 0) & (col < image.width)
+            hit = inside & occupied[np.clip(row, 0, image.height - 1), np.clip(col, 0, image.width - 1)]
+            found = hit.any(axis=1)
+            first = hit.argmax(axis=1)[found]
+            beams = todo[found]
+            r, c = row[found, first], col[found, first]
+            x0 = image.origin_x + c * res
+            y0 = image.origin_y + (image.height - 1 - r) * res
+            ranges[beams] = np.maximum(_entry(pose.x, x0, res, dx[beams]), _entry(pose.y, y0, res, dy[beams]))
+            todo = todo[~found]
+            start = s[-1]
+        ranges[ranges > max_range] = np.inf
+        return ranges
 
 
 def _entry(origin: float, low: np.ndarray, size: float, direction: np.ndarray) -> np.ndarray:
