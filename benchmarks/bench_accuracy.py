@@ -42,9 +42,11 @@ trace it. The output names the library versions, the CPU, numpy's SIMD extension
 the BLAS kernels and each table's commit: the same commit can score differently
 elsewhere, since a last bit that another CPU or library version rounds differently
 is enough to move a chaotic run (see docs/accuracy.md, "Another machine").
-``--dispatch native v3`` runs every job twice, once as this CPU allows and once
+``--dispatch native v3`` runs every job twice, once in the environment as it is and once
 held to x86-64-v3 code paths (numpy without AVX-512, OpenBLAS's Haswell kernels),
-so one machine shows some of the spread another machine would add.
+so one machine shows some of the spread another machine would add; ``cpu`` removes
+any kernel the environment pins (``OPENBLAS_CORETYPE``, ``NPY_DISABLE_CPU_FEATURES``),
+for every code path the CPU offers. The output names the kernels each ran with.
 """
 
 from __future__ import annotations
@@ -86,6 +88,7 @@ CHILD = r"""
 import json, math, resource, sys, time
 import gtsam
 import numpy as np
+from threadpoolctl import threadpool_info
 import graphslam
 from common.settings import load_config
 from common.types import Odometry, Pose2, Scan
@@ -126,6 +129,7 @@ except Exception as exc:  # a crash is a result here, reported as such
 wall = time.perf_counter() - started
 summary = slam.summary()
 out = {"tree": graphslam.__file__, "simd": np.show_config(mode="dicts")["SIMD Extensions"]["found"],
+       "blas": sorted({lib.get("architecture", "?") for lib in threadpool_info() if lib["user_api"] == "blas"}),
        "wall_s": wall, "duration_s": (last - first) if scans else 0.0, "crash": crash,
        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
        # the online closures and those the end-of-run pass added (a tree from before it has none)
@@ -175,15 +179,31 @@ def jittered(slam: dict, fraction: float, rng: np.random.Generator) -> dict:
     return out
 
 
-#: numeric code paths a run's process can be held to, by environment variables: the same code and log score
-#: differently where numpy's SIMD loops and OpenBLAS's kernels round differently, i.e. on another machine
-DISPATCH = {
-    "native": {},  # what this CPU offers
+#: numeric code paths a run's process can be held to, by environment variables (None: removed): the same code
+#: and log score differently where numpy's SIMD loops and OpenBLAS's kernels round differently, i.e. on another
+#: machine
+DISPATCH: dict[str, dict[str, str | None]] = {
+    "native": {},  # the environment as it is, which may already pin a kernel (one machine here sets OPENBLAS_CORETYPE)
+    "cpu": {  # every code path this CPU offers, whatever the environment pins
+        "NPY_DISABLE_CPU_FEATURES": None,
+        "OPENBLAS_CORETYPE": None,
+    },
     "v3": {  # as on an x86-64-v3 CPU without AVX-512: numpy's loops capped at X86_V3, OpenBLAS's Haswell kernels
         "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
         "OPENBLAS_CORETYPE": "Haswell",
     },
 }
+
+
+def dispatch_environment(dispatch: str) -> dict[str, str]:
+    """This process's environment with ``DISPATCH[dispatch]`` applied."""
+    env = dict(os.environ)
+    for key, value in DISPATCH[dispatch].items():
+        if value is None:
+            env.pop(key, None)
+        else:
+            env[key] = value
+    return env
 
 
 #: the children of the jobs running now, and whether the benchmark is being stopped (Ctrl-C, a kill)
@@ -210,13 +230,13 @@ def run_one(log: Path, dtheta: float, overrides: dict, odometry: str, tree: Path
     log = log.resolve()  # the child runs in ``tree``: ``-c`` puts its working directory first on the path
     gt = ground_truth(log)
     args = [str(log), str(gt) if gt.exists() else "-", repr(dtheta), *map(repr, WRONG_CLOSURE), json.dumps(overrides), odometry]
-    env = {**os.environ, **DISPATCH[dispatch], "PYTHONPATH": str(tree)}
+    env = {**dispatch_environment(dispatch), "PYTHONPATH": str(tree)}
     returncode, stdout, stderr = _child([sys.executable, "-c", CHILD, *args], env, tree)
     if returncode != 0:
         return {"crash": (stderr.strip().splitlines() or ["?"])[-1]}
     out = json.loads(stdout.strip().splitlines()[-1])
     require_imported_from(tree, out["tree"])
-    held_off = set(DISPATCH[dispatch].get("NPY_DISABLE_CPU_FEATURES", "").split()) & set(out["simd"])
+    held_off = set((DISPATCH[dispatch].get("NPY_DISABLE_CPU_FEATURES") or "").split()) & set(out["simd"])
     if held_off:
         raise SystemExit(f"the child ran with numpy's {' '.join(sorted(held_off))}, which --dispatch {dispatch} disables")
     return out
@@ -311,7 +331,8 @@ def print_worst(by_log: dict[str, list[dict]], data: Path, rerunnable: bool) -> 
         offset, dispatch = worst["offset"], worst["dispatch"]
         line = f"  {name.split('.')[0]}: {key} {worst[key]:.3f}, initial heading {1e3 * offset:+.1f} mrad, code paths {dispatch}"
         if rerunnable:
-            env = "".join(f'{k}="{v}" ' for k, v in DISPATCH[dispatch].items())
+            unset = "".join(f"-u {k} " for k, v in DISPATCH[dispatch].items() if v is None)
+            env = (f"env {unset}" if unset else "") + "".join(f'{k}="{v}" ' for k, v in DISPATCH[dispatch].items() if v is not None)
             line += f"\n    {env}graphslam map {(data / name).resolve()} --initial-pose 0,0,{offset!r}"
         print(line)
 
@@ -393,6 +414,11 @@ def main() -> None:
         print(f"scans: cast anew at the reference poses (benchmarks/recast.py, in {args.data})")
     if args.dispatch != ["native"]:
         print(f"each run under the numeric code paths {', '.join(args.dispatch)} (cells over all of them)")
+    for dispatch in args.dispatch:  # what the children ran with, which the environment can pin
+        seen = {(" ".join(r.get("simd", [])), " ".join(r.get("blas", [])))
+                for by_log in by_tree.values() for runs in by_log.values() for r in runs if r["dispatch"] == dispatch and "simd" in r}
+        for simd, blas in sorted(seen):
+            print(f"  {dispatch}: numpy SIMD {simd or 'baseline only'}; BLAS kernels {blas or '?'}")
     print(f"{len(offsets) * len(args.dispatch)} runs per log, initial heading offsets "
           f"{', '.join(f'{1e3 * d:+.1f}' for d in offsets)} mrad; cells are median / worst")
     for label, by_log in by_tree.items():
