@@ -69,6 +69,10 @@ class LoopClosureConfig(BaseModel):
         True, description="offline end of run: look once more along the whole path, from the final estimate, for "
         "the loops the online estimate had drifted too far to close"
     )
+    final_pass_correction: tuple[float, float] = Field(
+        (0.1, 0.05), description="the end-of-run look accepts closures moving the final estimate by less [m, rad]: that "
+        "estimate holds every loop already, so a match that still moves it further disagrees with it"
+    )
     min_travel: float = Field(8.0, ge=0, description="a candidate must be at least this far back along the path [m]")
     overlap_radius: float = Field(2.5, gt=0, description="a place is revisited within this distance [m]")
     max_candidates: int = Field(2, ge=1, description="closest candidates verified per keyframe")

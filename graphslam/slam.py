@@ -256,7 +256,7 @@ class GraphSlam:
         are taken (searching again made Acapulco's worst run worse and cost several times as much:
         docs/accuracy.md)."""
         lc = self.config.loop_closure
-        closer = LoopCloser(lc, search=False)
+        closer = LoopCloser(lc.model_copy(update={"small_correction": lc.final_pass_correction}), search=False)
         kf_points = [kf.points for kf in self.keyframes]
         travel = np.asarray(self._travel)
         closed = {j for _, j in self.loop_closures}

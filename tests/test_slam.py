@@ -139,15 +139,22 @@ def test_the_same_log_gives_the_same_trajectory_bit_for_bit():
     assert [(s, p.x, p.y, p.theta) for s, p in first] == [(s, p.x, p.y, p.theta) for s, p in again]
 
 
-def test_the_end_of_run_pass_closes_the_loop_the_drifted_estimate_missed():
+def blind_return():
     """The lidar is out for the last third of the first round: the pose comes back to the start on biased
-    wheels alone, too far off for the first keyframes after it to close a loop. Once later keyframes have
-    closed it, the second look at the end finds those loops too, and every one it adds is right."""
+    wheels alone. The truth and the log."""
     lap = loop_path(steps=120)
     truth = lap[:-1] + lap[:60]
     odom = drifting_odometry(truth, np.random.default_rng(1), bias=0.1, noise=0.02)
     blind = range(70, 112)  # scan indices without a usable return
     items = [i for i in stream(truth, odom) if not (isinstance(i, Scan) and round((i.stamp - 100.0) / 0.2) in blind)]
+    return truth, items, blind
+
+
+def test_the_end_of_run_pass_closes_the_loop_the_drifted_estimate_missed():
+    """Back at the start the pose is too far off for the first keyframes after it to close a loop. Once later
+    keyframes have closed it, the second look at the end finds those loops too, and every one it adds is
+    right."""
+    truth, items, blind = blind_return()
     runs = {}
     for final_pass in (False, True):
         config = SlamConfig()
@@ -167,6 +174,17 @@ def test_the_end_of_run_pass_closes_the_loop_the_drifted_estimate_missed():
     for c in added:
         e = at[c.i].between(at[c.j]).between(c.motion)
         assert math.hypot(e.x, e.y) < 0.02 and abs(e.theta) < math.radians(0.5)
+
+
+def test_the_end_of_run_pass_takes_only_matches_that_agree_with_the_final_estimate():
+    """The final estimate holds every loop already: a match that moves it further than
+    ``final_pass_correction`` disagrees with it and is refused, however close it is by ``small_correction``."""
+    truth, items, _ = blind_return()
+    config = SlamConfig()
+    added = run(items, config, initial_pose=truth[0]).summary()["loop_closures"]["added_by_final_pass"]
+    config.loop_closure.final_pass_correction = (1e-4, 1e-4)  # tighter than any match of a real scan agrees
+    assert added > 0
+    assert run(items, config, initial_pose=truth[0]).summary()["loop_closures"]["added_by_final_pass"] == 0
 
 
 def test_the_factor_graph_is_the_one_the_estimate_minimises():
