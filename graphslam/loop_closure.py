@@ -70,8 +70,8 @@ class LoopClosureConfig(BaseModel):
         "the loops the online estimate had drifted too far to close"
     )
     final_pass_correction: tuple[float, float] = Field(
-        (0.1, 0.05), description="the end-of-run look accepts closures moving the final estimate by less [m, rad]: that "
-        "estimate holds every loop already, so a match that still moves it further disagrees with it"
+        (0.1, 0.05), description="the end-of-run look accepts closures moving the final estimate by less [m, rad]: "
+        "that estimate holds every loop already, so a match that still moves it further disagrees with it"
     )
     min_travel: float = Field(8.0, ge=0, description="a candidate must be at least this far back along the path [m]")
     overlap_radius: float = Field(2.5, gt=0, description="a place is revisited within this distance [m]")

@@ -253,8 +253,8 @@ class GraphSlam:
         stands after the whole log: the online pass looks only from the estimate of its time, and a loop
         it missed because the pose had drifted too far is near once later loops have closed. Keyframes
         that closed a loop online are left alone, and only plain closures that agree with that estimate
-        (within ``final_pass_correction``) are taken (searching again made Acapulco's worst run worse and cost several times as much:
-        docs/accuracy.md)."""
+        (within ``final_pass_correction``) are taken (searching again made Acapulco's worst run worse and
+        cost several times as much: docs/accuracy.md)."""
         lc = self.config.loop_closure
         closer = LoopCloser(lc.model_copy(update={"small_correction": lc.final_pass_correction}), search=False)
         kf_points = [kf.points for kf in self.keyframes]
