@@ -156,8 +156,9 @@ class PoseGraph:
         """Motion-proportional diagonal noise for a wheel-odometry increment."""
         return gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(self.config, motion))
 
-    def add_odometry(self, i: int, j: int, motion: Pose2) -> None:
-        noise = self.odometry_noise(motion)
+    def add_odometry(self, i: int, j: int, motion: Pose2, sigmas: np.ndarray | None = None) -> None:
+        """A wheel-odometry factor with standard deviations ``sigmas`` (x, y, theta), the noise model's by default."""
+        noise = self.odometry_noise(motion) if sigmas is None else gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sigmas, float))
         self._add_between(Constraint("odometry", i, j, motion, np.linalg.inv(noise.covariance())), noise)
 
     def add_scan_match(self, i: int, j: int, motion: Pose2, information: np.ndarray) -> bool:

@@ -1,4 +1,4 @@
-"""Online calibration of the wheel odometry's heading drift per metre driven.
+"""Online calibration of the wheel odometry: its heading drift per metre driven, and its heading noise.
 
 Wheels of slightly different diameters make a differential drive turn by a steady
 amount per metre driven (Borenstein and Feng's systematic error E_d; Kümmerle et al.
@@ -18,13 +18,22 @@ standard deviations of the current prediction (a wrong match, a slipping wheel) 
 left out and counted.
 A drift per radian turned (a wrong wheel base) is not estimated: on MIT's real
 odometry it made the map less consistent (docs/accuracy.md).
+
+The same pairs say how far the wheels' heading errs once the drift is removed, so the odometry
+factors' heading variance is scaled to it (``HeadingNoise``). The configured model has to fit any
+robot, and the wheels differ: MIT's real ones err about as the model says (a learnt scale of 0.83),
+the semi-synthetic logs' by about a sixth of its σ (0.025, held at the bound). The scale is held within ``heading_noise_bounds``: trusted
+further, the wheels pull against the loop closures (docs/accuracy.md, "Wheels and odometry
+weighting"), and the translation's scale is not learnt for the same reason.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 
-from pydantic import BaseModel, ConfigDict, Field
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from common.types import Pose2
 
@@ -38,6 +47,21 @@ class OdometryCalibrationConfig(BaseModel):
                         "many standard deviations is left out of the estimate")
     max_step: float = Field(5.0, gt=0, description="an odometry step longer than this between two samples is a jump "
                             "(a reset, a glitch), not driving: it is passed on uncorrected and counted [m]")
+    heading_noise: bool = Field(True, description="scale the odometry model's heading variance to the wheels' "
+                                "disagreement with the scan matches")
+    heading_noise_bounds: tuple[float, float] = Field(
+        (0.25, 4.0), description="least and largest heading variance scale: the wheels are trusted at most twice and "
+        "at least half as much (in σ) as the model says"
+    )
+    heading_noise_window: int = Field(400, ge=1, description="the heading scale is fitted to the last this-many pairs")
+    heading_noise_min_pairs: int = Field(30, ge=1, description="pairs before the heading scale moves from 1")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> OdometryCalibrationConfig:
+        low, high = self.heading_noise_bounds
+        if not 0 < low <= high:
+            raise ValueError("odometry_calibration.heading_noise_bounds must be 0 < least <= largest")
+        return self
 
 
 class HeadingDrift:
@@ -115,3 +139,46 @@ class HeadingDrift:
             "pairs_gated": self.gated,
             "jumps_left_uncorrected": self.jumps,
         }
+
+
+_CHI2_1_MEDIAN = 0.454936  # median of a χ² with one degree of freedom
+_REFIT_EVERY = 10  # pairs between two fits of the heading scale
+
+
+class HeadingNoise:
+    """The variance scale of the odometry model's heading noise, from (odometry increment, scan-matched
+    increment) pairs.
+
+    Their heading difference ``r`` is the sum of the wheels' and the match's errors, so the wheels' variance is
+    at most ``r``'s: the scale is the median of ``r² / σ²`` (``σ`` the model's heading standard deviation) over
+    the last ``heading_noise_window`` pairs, over a χ²₁'s median, within ``heading_noise_bounds``. A median,
+    so up to half the pairs (wrong matches, a slipping wheel) may be arbitrarily wrong.
+
+    Invariant: ``scale`` is the fit at the last refit, or 1 before ``heading_noise_min_pairs`` pairs.
+    """
+
+    def __init__(self, config: OdometryCalibrationConfig) -> None:
+        self.config = config
+        self._ratios: deque[float] = deque(maxlen=config.heading_noise_window)
+        self.scale = 1.0
+        self.samples = 0
+
+    def sigmas(self, model: np.ndarray) -> np.ndarray:
+        """The model's standard deviations (x, y, theta), the heading's scaled."""
+        return np.asarray(model, float) * np.array([1.0, 1.0, math.sqrt(self.scale)])
+
+    def observe(self, increment: Pose2, matched: Pose2, model_sigma: float) -> None:
+        """Take one odometry ``increment`` (its drift removed) against the scan-matched one between the same
+        keyframes; ``model_sigma`` [rad] is the model's heading standard deviation of that increment."""
+        cfg = self.config
+        ratio = (math.remainder(matched.theta - increment.theta, math.tau) / model_sigma) ** 2 if model_sigma > 0 else math.nan
+        if not (cfg.enabled and cfg.heading_noise and math.isfinite(ratio)):
+            return
+        self._ratios.append(ratio)
+        self.samples += 1
+        if self.samples >= cfg.heading_noise_min_pairs and self.samples % _REFIT_EVERY == 0:
+            low, high = cfg.heading_noise_bounds
+            self.scale = min(max(float(np.median(self._ratios)) / _CHI2_1_MEDIAN, low), high)
+
+    def summary(self) -> dict:
+        return {"heading_variance_scale": round(self.scale, 4), "heading_noise_pairs": self.samples}

@@ -37,7 +37,7 @@ from graphslam.backend import BackendConfig, Constraint, PoseGraph, odometry_sig
 from graphslam.correlative import correlative_search
 from graphslam.loop_closure import LoopCloser, LoopClosure, LoopClosureConfig
 from graphslam.odometry import OdometryBuffer
-from graphslam.odometry_calibration import HeadingDrift, OdometryCalibrationConfig
+from graphslam.odometry_calibration import HeadingDrift, HeadingNoise, OdometryCalibrationConfig
 from graphslam.registration import Alignment, PointMap, Registrar, RegistrationConfig
 
 if TYPE_CHECKING:
@@ -105,6 +105,7 @@ class GraphSlam:
         self._raw_odometry = OdometryBuffer()  # as logged
         self._odometry = OdometryBuffer()  # the same samples, the heading drift removed as estimated at the time
         self._drift = HeadingDrift(self.config.odometry_calibration)
+        self._heading_noise = HeadingNoise(self.config.odometry_calibration)
         self.keyframes: list[Keyframe] = []
         self._kf = np.zeros((0, 3))  # keyframe estimates (x, y, theta), refreshed after each update
         self._travel: list[float] = []  # path length at each keyframe
@@ -205,13 +206,16 @@ class GraphSlam:
             prev = self.keyframes[-1]
             wheels = odom is not None and prev.odometry is not None
             if wheels:
-                graph.add_odometry(k - 1, k, prev.odometry.between(odom))
+                corrected = prev.odometry.between(odom)
+                model = odometry_sigmas(self.config.backend, corrected)
+                graph.add_odometry(k - 1, k, corrected, self._heading_noise.sigmas(model))
             matched = information is not None and graph.add_scan_match(k - 1, k, motion, information)
-            if matched and wheels:  # the match measures the heading the wheels missed
+            if matched and wheels:  # the match measures the heading the wheels missed, and how far they err
                 increment = prev.raw_odometry.between(raw)
                 wheel_sigma = odometry_sigmas(self.config.backend, increment)[2]
                 match_sigma = math.sqrt(max(float(np.linalg.pinv(information)[2, 2]), 0.0))
                 self._drift.observe(increment, motion, math.hypot(wheel_sigma, match_sigma))
+                self._heading_noise.observe(corrected, motion, float(model[2]))
             if not matched and not wheels:
                 # neither odometry nor a match: keep the graph connected with a weak guess
                 graph.add_odometry(k - 1, k, motion)
@@ -378,5 +382,5 @@ class GraphSlam:
                 "added_by_final_pass": self.counts["final_pass_closures"],
             },
             "odometry_samples_dropped": self._raw_odometry.dropped,
-            "odometry_calibration": self._drift.summary(),
+            "odometry_calibration": {**self._drift.summary(), **self._heading_noise.summary()},
         }

@@ -1,9 +1,10 @@
 import math
 
 import numpy as np
+import pytest
 
 from common.types import Pose2, Scan
-from graphslam.odometry_calibration import HeadingDrift, OdometryCalibrationConfig
+from graphslam.odometry_calibration import HeadingDrift, HeadingNoise, OdometryCalibrationConfig
 from graphslam.slam import GraphSlam, SlamConfig
 from tests.synthetic import drifting_odometry, loop_path, stream
 
@@ -91,3 +92,59 @@ def test_wheels_that_drift_bring_the_pose_back_after_the_lidar_was_out():
     assert abs(summaries[True]["heading_drift_deg_per_m"] - math.degrees(-0.05)) < math.degrees(0.005)
     assert errors[True] < 0.08
     assert errors[False] > 0.5
+
+
+def heading_pairs(error_sigma: float, n: int, rng: np.random.Generator, outliers: float = 0.0):
+    """Drift-free odometry increments and matched ones whose heading differs by N(0, error_sigma²), a share
+    ``outliers`` of them by a wrong match's 0.5 rad instead."""
+    for k in range(n):
+        increment = Pose2(0.5, 0.0, rng.uniform(-0.3, 0.3))
+        error = 0.5 if k < outliers * n else rng.normal(0.0, error_sigma)
+        yield increment, Pose2(increment.x, increment.y, increment.theta + error)
+
+
+@pytest.mark.parametrize("true_scale", [0.36, 0.64, 2.25])
+def test_the_heading_noise_scale_is_learnt_from_the_matches(true_scale):
+    """The model says σ = 0.05 rad per increment; the wheels err by √scale of that."""
+    noise = HeadingNoise(OdometryCalibrationConfig(heading_noise_bounds=(0.1, 4.0)))
+    for increment, matched in heading_pairs(0.05 * math.sqrt(true_scale), 400, np.random.default_rng(8)):
+        noise.observe(increment, matched, model_sigma=0.05)
+    assert noise.samples == 400 and abs(noise.scale - true_scale) < 0.2 * true_scale
+    np.testing.assert_allclose(noise.sigmas(np.array([0.1, 0.2, 0.05])), [0.1, 0.2, 0.05 * math.sqrt(noise.scale)])
+
+
+def test_the_heading_noise_scale_keeps_to_its_bounds_and_waits_for_evidence():
+    config = OdometryCalibrationConfig()  # bounds 0.25 and 4: σ within half and twice the model's
+    noise = HeadingNoise(config)
+    pairs_in = list(heading_pairs(0.005, 400, np.random.default_rng(9)))  # wheels ten times surer than the model
+    for increment, matched in pairs_in[: config.heading_noise_min_pairs - 1]:
+        noise.observe(increment, matched, model_sigma=0.05)
+    assert noise.scale == 1.0  # too few pairs yet
+    for increment, matched in pairs_in[config.heading_noise_min_pairs - 1:]:
+        noise.observe(increment, matched, model_sigma=0.05)
+    assert noise.scale == 0.25
+    for increment, matched in heading_pairs(0.5, 400, np.random.default_rng(10)):  # wheels slipping ten times worse
+        noise.observe(increment, matched, model_sigma=0.05)
+    assert noise.scale == 4.0
+
+
+def test_wrong_matches_make_the_wheels_look_worse_never_better():
+    """A fifth of the matches wrong: the median moves up, so the wheels are trusted less, not more."""
+    clean, spoilt = (HeadingNoise(OdometryCalibrationConfig(heading_noise_bounds=(0.01, 100.0))) for _ in range(2))
+    for noise, outliers in ((clean, 0.0), (spoilt, 0.2)):
+        for increment, matched in heading_pairs(0.03, 400, np.random.default_rng(11), outliers):
+            noise.observe(increment, matched, model_sigma=0.05)
+    assert abs(clean.scale - 0.36) < 0.07
+    assert clean.scale < spoilt.scale < 3 * clean.scale
+
+
+def test_disabled_or_without_a_usable_model_the_heading_noise_scale_stays_at_one():
+    for config in (OdometryCalibrationConfig(heading_noise=False), OdometryCalibrationConfig(enabled=False)):
+        noise = HeadingNoise(config)
+        for increment, matched in heading_pairs(0.005, 100, np.random.default_rng(12)):
+            noise.observe(increment, matched, model_sigma=0.05)
+        assert noise.samples == 0 and noise.scale == 1.0
+    noise = HeadingNoise(OdometryCalibrationConfig())
+    noise.observe(Pose2(0.5, 0.0, 0.0), Pose2(0.5, 0.0, 0.01), model_sigma=0.0)
+    noise.observe(Pose2(0.5, 0.0, 0.0), Pose2(0.5, 0.0, math.nan), model_sigma=0.05)
+    assert noise.samples == 0
