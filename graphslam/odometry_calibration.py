@@ -21,10 +21,11 @@ odometry it made the map less consistent (docs/accuracy.md).
 
 The same pairs say how far the wheels' heading errs once the drift is removed, so the odometry
 factors' heading variance is scaled to it (``HeadingNoise``). The configured model has to fit any
-robot, and the wheels differ: MIT's real ones err about as the model says (a learnt scale of 0.83),
-the semi-synthetic logs' by about a sixth of its σ (0.025, held at the bound). The scale is held within ``heading_noise_bounds``: trusted
-further, the wheels pull against the loop closures (docs/accuracy.md, "Wheels and odometry
-weighting"), and the translation's scale is not learnt for the same reason.
+robot, and the wheels differ: MIT's real ones err about as the model says (a learnt variance scale
+of 0.83), the semi-synthetic logs' by a tenth to a sixth of its σ (0.01–0.03 in variance). The scale is
+held within ``heading_noise_bounds``: trusted further, the wheels pull against the loop closures
+(docs/accuracy.md, "Wheels and odometry weighting"), and the translation's scale is not learnt for
+the same reason.
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ from common.types import Pose2
 class OdometryCalibrationConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    enabled: bool = Field(True, description="estimate the odometry's heading drift per metre and remove it")
+    enabled: bool = Field(True, description="estimate the odometry's heading drift per metre and remove it (and, "
+                          "with heading_noise, scale its heading noise)")
     prior_sigma: float = Field(0.01, gt=0, description="prior standard deviation of the heading drift [rad/m]")
     gate: float = Field(3.0, gt=0, description="a match differing from the corrected odometry by more than this "
                         "many standard deviations is left out of the estimate")

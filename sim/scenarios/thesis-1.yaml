@@ -74,8 +74,8 @@ slam:                      # ICP input thinned and loop closures sampled for spe
     final_pass: false        # no second look for loops at the end (default on): the maps the protocol exchanges
                              # are made while the run goes, and every place here is closed within metres anyway
   odometry_calibration:
-    enabled: false           # no heading-drift estimate (default on): the simulated wheels have noise but no
-                             # systematic drift (robot.odometry), so there is nothing to learn but noise
+    enabled: false           # no heading-drift estimate nor heading-noise scale (default on): the simulated wheels
+                             # have noise but no systematic drift (robot.odometry), and the tables stay as measured
 grid:
   resolution: 0.05         # Gmapping's default cell size
   max_usable_range: 0.4    # Gmapping maxUrange = 0.4 m (ch. 2.2.1)
