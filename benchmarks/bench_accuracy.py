@@ -183,7 +183,7 @@ def jittered(slam: dict, fraction: float, rng: np.random.Generator) -> dict:
 #: and log score differently where numpy's SIMD loops and OpenBLAS's kernels round differently, i.e. on another
 #: machine
 DISPATCH: dict[str, dict[str, str | None]] = {
-    "native": {},  # the environment as it is, which may pin a kernel already (docs/accuracy.md: one machine's pins OpenBLAS)
+    "native": {},  # the environment as it is, which may pin a kernel already (docs/accuracy.md: one machine's environment pins OpenBLAS)
     "cpu": {  # every code path this CPU offers, whatever the environment pins
         "NPY_DISABLE_CPU_FEATURES": None,
         "OPENBLAS_CORETYPE": None,

@@ -173,8 +173,10 @@ class HeadingNoise:
         """Take one odometry ``increment`` (its drift removed) against the scan-matched one between the same
         keyframes; ``model_sigma`` [rad] is the model's heading standard deviation of that increment."""
         cfg = self.config
-        ratio = (math.remainder(matched.theta - increment.theta, math.tau) / model_sigma) ** 2 if model_sigma > 0 else math.nan
-        if not (cfg.enabled and cfg.heading_noise and math.isfinite(ratio)):
+        if not (cfg.enabled and cfg.heading_noise and model_sigma > 0):
+            return
+        ratio = (math.remainder(matched.theta - increment.theta, math.tau) / model_sigma) ** 2
+        if not math.isfinite(ratio):
             return
         self._ratios.append(ratio)
         self.samples += 1
